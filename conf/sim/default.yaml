@@ -1,0 +1,14 @@
+# Newton SolverMuJoCo on the mujoco-warp backend.
+substeps: 2             # physics steps per 10 ms control step
+iterations: 20
+ls_iterations: 10
+solver: newton          # newton or cg
+integrator: implicitfast
+cone: pyramidal
+njmax: 160              # constraint rows per world
+nconmax: 48             # contacts per world
+joint_armature: 0.01    # kg m^2 per robot joint
+joint_damping: 0.2      # N m s / rad
+motor_speed_limit: true   # torque falls to zero at the joint top speed (DC motor line)
+gravity_compensation: true
+cuda_graph: true

@@ -1,0 +1,1 @@
+"""The ``safe-skills`` sub-commands; each module exposes ``run(cfg: DictConfig) -> None``."""

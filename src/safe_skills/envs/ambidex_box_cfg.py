@@ -1,0 +1,210 @@
+"""Typed configuration of the AMBIDEX box scene (the ``env``, ``sim`` and ``safety`` config groups)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from safe_skills.config_utils import ConfigError, require, require_finite
+
+
+@dataclass
+class TableCfg:
+    """A static slab in every world; the box starts on its top surface."""
+
+    center_x: float = 0.42
+    size_x: float = 0.6
+    size_y: float = 0.9
+    thickness: float = 0.05
+    top_z: float = 0.70
+    friction: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("size_x", "size_y", "thickness"):
+            value = getattr(self, name)
+            require(value > 0.0, f"env.table.{name}", value, "a positive length in metres")
+        require_finite("env.table.top_z", self.top_z)
+
+
+@dataclass
+class BoxCfg:
+    """The free cube that the robot manipulates."""
+
+    size: float = 0.2
+    mass: float = 0.6
+    friction: float = 1.0
+    home_x: float = 0.42
+    home_y: float = 0.0
+
+    def __post_init__(self) -> None:
+        require(0.02 <= self.size <= 0.5, "env.box.size", self.size, "an edge length in [0.02, 0.5] m")
+        require(0.01 <= self.mass <= 20.0, "env.box.mass", self.mass, "a mass in [0.01, 20] kg")
+        require(0.0 <= self.friction <= 3.0, "env.box.friction", self.friction, "a friction in [0, 3]")
+
+
+@dataclass
+class ResetCfg:
+    """Randomisation of the initial state s_0 ~ p(s_0)."""
+
+    joint_noise: float = 0.05
+    """Half-width (rad) of the uniform noise added to each joint of the home pose."""
+    box_xy_noise: float = 0.04
+    """Half-width (m) of the uniform noise on the box's x and y around its home position."""
+    box_yaw_range: float = math.pi
+    """Half-width (rad) of the uniform box yaw."""
+
+    def __post_init__(self) -> None:
+        require(0.0 <= self.joint_noise <= 0.5, "env.reset.joint_noise", self.joint_noise, "radians in [0, 0.5]")
+        require(0.0 <= self.box_xy_noise <= 0.2, "env.reset.box_xy_noise", self.box_xy_noise, "metres in [0, 0.2]")
+        require(
+            0.0 <= self.box_yaw_range <= math.pi, "env.reset.box_yaw_range", self.box_yaw_range, "radians in [0, pi]"
+        )
+
+
+@dataclass
+class EnvCfg:
+    """The batched environment: how many worlds, how long an episode, which robot."""
+
+    num_envs: int | None = None
+    """Parallel worlds; ``None`` picks 4096 on CUDA and 16 on the CPU."""
+    episode_length: int = 300
+    """Horizon T in control steps (the paper's T_train = 300)."""
+    control_hz: float = 100.0
+    urdf: str | None = None
+    """Robot URDF; ``None`` uses the packaged ``robots/ambidex_urdf/ambidex.urdf``."""
+    home_pose: list[float] | None = None
+    """14 joint positions (right_j1..7, left_j1..7); ``None`` uses the robot module's HOME_POSE."""
+    world_spacing: float = 0.0
+    """Distance between world origins (for viewing only; MuJoCo worlds never collide with each other)."""
+    table: TableCfg = field(default_factory=TableCfg)
+    box: BoxCfg = field(default_factory=BoxCfg)
+    reset: ResetCfg = field(default_factory=ResetCfg)
+
+    def __post_init__(self) -> None:
+        if self.num_envs is not None:
+            require(1 <= self.num_envs <= 262144, "env.num_envs", self.num_envs, "an integer in [1, 262144]")
+        require(1 <= self.episode_length <= 100000, "env.episode_length", self.episode_length, "an integer >= 1")
+        require(1.0 <= self.control_hz <= 2000.0, "env.control_hz", self.control_hz, "a rate in [1, 2000] Hz")
+        require(self.world_spacing >= 0.0, "env.world_spacing", self.world_spacing, "a distance >= 0")
+        if self.home_pose is not None:
+            require(len(self.home_pose) == 14, "env.home_pose", self.home_pose, "a list of 14 joint positions")
+
+
+@dataclass
+class SimCfg:
+    """Physics: Newton's SolverMuJoCo on the mujoco-warp backend."""
+
+    substeps: int = 2
+    """Physics steps per control step (dt = 1 / (control_hz * substeps))."""
+    iterations: int = 20
+    ls_iterations: int = 10
+    solver: str = "newton"
+    integrator: str = "implicitfast"
+    cone: str = "pyramidal"
+    njmax: int = 160
+    """Constraint rows per world (contacts, limits)."""
+    nconmax: int = 48
+    """Contacts per world."""
+    joint_armature: float = 0.01
+    """Rotor inertia (kg m^2) added to every robot joint; stabilises light, fast links."""
+    joint_damping: float = 0.2
+    """Viscous joint damping (N m s / rad)."""
+    motor_speed_limit: bool = True
+    """Torque falls linearly to zero at each joint's published top speed (a DC motor's torque-speed line)."""
+    gravity_compensation: bool = True
+    """Compensate the robot's weight (MuJoCo body_gravcomp), as a torque-controlled arm's firmware does."""
+    cuda_graph: bool = True
+    """Capture the env step in a CUDA graph (CUDA only)."""
+
+    def __post_init__(self) -> None:
+        require(1 <= self.substeps <= 64, "sim.substeps", self.substeps, "an integer in [1, 64]")
+        require(1 <= self.iterations <= 1000, "sim.iterations", self.iterations, "an integer in [1, 1000]")
+        require(1 <= self.ls_iterations <= 1000, "sim.ls_iterations", self.ls_iterations, "an integer in [1, 1000]")
+        require(self.solver in ("newton", "cg"), "sim.solver", self.solver, "'newton' or 'cg'")
+        require(
+            self.integrator in ("euler", "implicitfast", "implicit"),
+            "sim.integrator",
+            self.integrator,
+            "'euler', 'implicitfast' or 'implicit'",
+        )
+        require(self.cone in ("pyramidal", "elliptic"), "sim.cone", self.cone, "'pyramidal' or 'elliptic'")
+        require(self.njmax >= 8, "sim.njmax", self.njmax, "an integer >= 8")
+        require(self.nconmax >= 1, "sim.nconmax", self.nconmax, "an integer >= 1")
+        require(self.joint_armature >= 0.0, "sim.joint_armature", self.joint_armature, "a value >= 0")
+        require(self.joint_damping >= 0.0, "sim.joint_damping", self.joint_damping, "a value >= 0")
+
+
+@dataclass
+class JointPositionCfg:
+    """(1) a joint beyond ``fraction`` of its range, measured from the middle of the range."""
+
+    enabled: bool = True
+    fraction: float = 0.95
+
+
+@dataclass
+class JointVelocityCfg:
+    """(2) a joint faster than ``max_speed`` rad/s."""
+
+    enabled: bool = True
+    max_speed: float = 10.0
+
+
+@dataclass
+class ContactForceCfg:
+    """(3) a contact force of ``max_force`` N or more on any robot link."""
+
+    enabled: bool = True
+    max_force: float = 100.0
+
+
+@dataclass
+class HandSpeedCfg:
+    """(4) a hand (pad) faster than ``max_speed`` m/s."""
+
+    enabled: bool = True
+    max_speed: float = 2.0
+
+
+@dataclass
+class WorkspaceCfg:
+    """(5) the box centre outside the axis-aligned region [lower, upper] (world frame of its env, m).
+
+    The default is the robot's reachable region above the table: the table top's extent in x and y,
+    from just below the top surface (a box that slid off the table) to 0.5 m above it.
+    """
+
+    enabled: bool = True
+    lower: tuple[float, float, float] = (0.12, -0.45, 0.72)
+    upper: tuple[float, float, float] = (0.72, 0.45, 1.20)
+
+
+@dataclass
+class SafetyCfg:
+    """The five unsafe-state indicators of the paper (section IV), each with its own switch."""
+
+    joint_position: JointPositionCfg = field(default_factory=JointPositionCfg)
+    joint_velocity: JointVelocityCfg = field(default_factory=JointVelocityCfg)
+    contact_force: ContactForceCfg = field(default_factory=ContactForceCfg)
+    hand_speed: HandSpeedCfg = field(default_factory=HandSpeedCfg)
+    workspace: WorkspaceCfg = field(default_factory=WorkspaceCfg)
+    extra: dict = field(default_factory=dict)
+    """Configs of user-registered constraints, by name (see docs/safety.md)."""
+
+    def __post_init__(self) -> None:
+        jp = self.joint_position.fraction
+        require(0.0 < jp <= 1.0, "safety.joint_position.fraction", jp, "a fraction in (0, 1]")
+        jv = self.joint_velocity.max_speed
+        require(jv > 0.0, "safety.joint_velocity.max_speed", jv, "a speed > 0 rad/s")
+        cf = self.contact_force.max_force
+        require(cf > 0.0, "safety.contact_force.max_force", cf, "a force > 0 N")
+        hs = self.hand_speed.max_speed
+        require(hs > 0.0, "safety.hand_speed.max_speed", hs, "a speed > 0 m/s")
+        lo, hi = self.workspace.lower, self.workspace.upper
+        for i in range(3):
+            require_finite(f"safety.workspace.lower[{i}]", lo[i])
+            require_finite(f"safety.workspace.upper[{i}]", hi[i])
+            if not lo[i] < hi[i]:
+                raise ConfigError(
+                    f"safety.workspace: lower[{i}]={lo[i]} must be below upper[{i}]={hi[i]} (a non-empty region)"
+                )

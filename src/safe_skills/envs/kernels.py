@@ -1,0 +1,221 @@
+"""Warp kernels of the env step: actions to torques, faults, episode bookkeeping, resets, observations.
+
+All kernels run one thread per world (or per world and joint) on the simulation device and read the
+state through per-world 2-D views of Newton's flat arrays, so the step needs no host synchronisation.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+OBS_DIM = 46
+"""Policy observation: box position (3), rotation matrix (9), linear (3) and angular (3) velocity,
+normalised joint positions (14) and velocities (14)."""
+BOX_POSE_DIM = 12
+
+FAULT_NONFINITE = 1
+FAULT_OVERFLOW = 2
+
+OVERFLOW_FAULT_BITS = 1 | 2 | 4 | 8 | 16 | 256
+"""mujoco_warp OverflowType bits that mean lost constraints or contacts (NEFC, NJMAX_NNZ, BROADPHASE,
+NARROWPHASE, CCD, EPA_HORIZON). The iteration-limit bits (512, 1024) only say that the solver stopped
+early and are not faults."""
+
+
+@wp.kernel
+def apply_actions_kernel(
+    actions: wp.array2d(dtype=wp.float32),
+    effort_limit: wp.array(dtype=wp.float32),
+    velocity_limit: wp.array(dtype=wp.float32),
+    speed_limited: wp.int32,
+    joint_qd: wp.array2d(dtype=wp.float32),
+    robot_qd_start: wp.int32,
+    joint_f: wp.array2d(dtype=wp.float32),
+    nonfinite_actions: wp.array(dtype=wp.int32),
+):
+    """tau_j = clamp(a_j, -1, 1) * effort_limit_j, a non-finite action entry becoming 0 (and counted).
+
+    With ``speed_limited`` the motor follows a DC motor's torque-speed line: torque that drives the joint
+    further in its direction of motion falls linearly to zero at the joint's top speed.
+    """
+    w, j = wp.tid()
+    a = actions[w, j]
+    if not wp.isfinite(a):
+        a = 0.0
+        wp.atomic_add(nonfinite_actions, 0, 1)
+    tau = wp.clamp(a, -1.0, 1.0) * effort_limit[j]
+    if speed_limited != 0:
+        qd = joint_qd[w, robot_qd_start + j]
+        if tau * qd > 0.0:
+            tau = tau * wp.max(0.0, 1.0 - wp.abs(qd) / velocity_limit[j])
+    joint_f[w, robot_qd_start + j] = tau
+
+
+@wp.kernel
+def contact_force_magnitude_kernel(
+    total_force: wp.array2d(dtype=wp.vec3), robot_contact_force: wp.array2d(dtype=wp.float32)
+):
+    """|F| of the net contact force on each robot body (sensor rows reshaped to (worlds, bodies))."""
+    w, b = wp.tid()
+    robot_contact_force[w, b] = wp.length(total_force[w, b])
+
+
+@wp.kernel
+def accumulate_overflow_kernel(overflow: wp.array(dtype=wp.int32), accumulated: wp.array(dtype=wp.int32)):
+    """OR the solver's per-world overflow bits of one substep into the step's accumulator."""
+    w = wp.tid()
+    accumulated[w] = accumulated[w] | (overflow[w] & OVERFLOW_FAULT_BITS)
+
+
+@wp.kernel
+def detect_faults_kernel(
+    joint_q: wp.array2d(dtype=wp.float32),
+    joint_qd: wp.array2d(dtype=wp.float32),
+    overflow: wp.array(dtype=wp.int32),
+    max_abs_qd: wp.float32,
+    fault: wp.array(dtype=wp.int32),
+    fault_totals: wp.array(dtype=wp.int32),
+):
+    """Flag worlds whose state is non-finite (or absurdly fast) or whose solver buffers overflowed."""
+    w = wp.tid()
+    f = int(0)
+    for i in range(joint_q.shape[1]):
+        if not wp.isfinite(joint_q[w, i]):
+            f = FAULT_NONFINITE
+    for i in range(joint_qd.shape[1]):
+        v = joint_qd[w, i]
+        if not wp.isfinite(v) or wp.abs(v) > max_abs_qd:
+            f = FAULT_NONFINITE
+    if overflow[w] != 0:
+        f = f | FAULT_OVERFLOW
+    fault[w] = f
+    if f & FAULT_NONFINITE:
+        wp.atomic_add(fault_totals, 0, 1)
+    if f & FAULT_OVERFLOW:
+        wp.atomic_add(fault_totals, 1, 1)
+
+
+@wp.kernel
+def episode_kernel(
+    episode_length: wp.array(dtype=wp.int32),
+    max_episode_length: wp.int32,
+    fault: wp.array(dtype=wp.int32),
+    time_out: wp.array(dtype=wp.bool),
+    done: wp.array(dtype=wp.bool),
+    reset_world_mask: wp.array(dtype=wp.bool),
+):
+    """Advance episode counters; done = time-out at T or fault. ``reset_world_mask`` has one extra entry."""
+    w = wp.tid()
+    n = episode_length[w] + 1
+    episode_length[w] = n
+    t = n >= max_episode_length
+    d = t or fault[w] != 0
+    time_out[w] = t and fault[w] == 0
+    done[w] = d
+    reset_world_mask[w] = d
+
+
+@wp.kernel
+def articulation_mask_kernel(
+    reset_world_mask: wp.array(dtype=wp.bool),
+    articulation_world: wp.array(dtype=wp.int32),
+    articulation_mask: wp.array(dtype=wp.bool),
+):
+    """Expand the per-world reset mask to Newton's per-articulation mask (for masked forward kinematics)."""
+    a = wp.tid()
+    articulation_mask[a] = reset_world_mask[articulation_world[a]]
+
+
+@wp.struct
+class ResetParams:
+    """Initial-state distribution p(s_0) and where to write it."""
+
+    seed: wp.int32
+    home_q: wp.array(dtype=wp.float32)
+    joint_lower: wp.array(dtype=wp.float32)
+    joint_upper: wp.array(dtype=wp.float32)
+    joint_noise: wp.float32
+    robot_q_start: wp.int32
+    robot_qd_start: wp.int32
+    robot_dof_count: wp.int32
+    box_q_start: wp.int32
+    box_qd_start: wp.int32
+    box_home: wp.vec3  # relative to the world origin
+    box_xy_noise: wp.float32
+    box_yaw_range: wp.float32
+
+
+@wp.kernel
+def reset_worlds_kernel(
+    params: ResetParams,
+    reset_world_mask: wp.array(dtype=wp.bool),
+    env_origin: wp.array(dtype=wp.vec3),
+    rng_counter: wp.array(dtype=wp.int32),
+    joint_q: wp.array2d(dtype=wp.float32),
+    joint_qd: wp.array2d(dtype=wp.float32),
+    episode_length: wp.array(dtype=wp.int32),
+):
+    """Draw s_0 for the masked worlds: home pose + uniform joint noise, box at rest with random x, y, yaw."""
+    w = wp.tid()
+    if not reset_world_mask[w]:
+        return
+    # A fresh random stream per (world, reset count): deterministic for a seed, independent of timing.
+    c = rng_counter[w]
+    rng_counter[w] = c + 1
+    rng = wp.rand_init(params.seed, w * 7919 + c * 104729)
+    for i in range(joint_qd.shape[1]):
+        joint_qd[w, i] = 0.0
+    for j in range(params.robot_dof_count):
+        q = params.home_q[j] + params.joint_noise * (2.0 * wp.randf(rng) - 1.0)
+        joint_q[w, params.robot_q_start + j] = wp.clamp(q, params.joint_lower[j], params.joint_upper[j])
+    o = env_origin[w]
+    dx = params.box_xy_noise * (2.0 * wp.randf(rng) - 1.0)
+    dy = params.box_xy_noise * (2.0 * wp.randf(rng) - 1.0)
+    yaw = params.box_yaw_range * (2.0 * wp.randf(rng) - 1.0)
+    b = params.box_q_start
+    joint_q[w, b + 0] = o[0] + params.box_home[0] + dx
+    joint_q[w, b + 1] = o[1] + params.box_home[1] + dy
+    joint_q[w, b + 2] = o[2] + params.box_home[2]
+    joint_q[w, b + 3] = 0.0
+    joint_q[w, b + 4] = 0.0
+    joint_q[w, b + 5] = wp.sin(0.5 * yaw)
+    joint_q[w, b + 6] = wp.cos(0.5 * yaw)
+    episode_length[w] = 0
+
+
+@wp.kernel
+def observe_kernel(
+    body_q: wp.array2d(dtype=wp.transform),
+    body_qd: wp.array2d(dtype=wp.spatial_vector),
+    joint_q: wp.array2d(dtype=wp.float32),
+    joint_qd: wp.array2d(dtype=wp.float32),
+    env_origin: wp.array(dtype=wp.vec3),
+    box_body: wp.int32,
+    robot_q_start: wp.int32,
+    robot_qd_start: wp.int32,
+    joint_lower: wp.array(dtype=wp.float32),
+    joint_upper: wp.array(dtype=wp.float32),
+    velocity_limit: wp.array(dtype=wp.float32),
+    obs: wp.array2d(dtype=wp.float32),
+    box_pose: wp.array2d(dtype=wp.float32),
+):
+    """Write the 46-value policy observation and the 12-value box pose of every world."""
+    w = wp.tid()
+    X = body_q[w, box_body]
+    p = wp.transform_get_translation(X) - env_origin[w]
+    R = wp.quat_to_matrix(wp.transform_get_rotation(X))
+    v = wp.spatial_top(body_qd[w, box_body])
+    omega = wp.spatial_bottom(body_qd[w, box_body])
+    for i in range(3):
+        obs[w, i] = p[i]
+        box_pose[w, i] = p[i]
+        for k in range(3):
+            obs[w, 3 + 3 * i + k] = R[i, k]
+            box_pose[w, 3 + 3 * i + k] = R[i, k]
+        obs[w, 12 + i] = v[i]
+        obs[w, 15 + i] = omega[i]
+    for j in range(joint_lower.shape[0]):
+        lo = joint_lower[j]
+        hi = joint_upper[j]
+        obs[w, 18 + j] = 2.0 * (joint_q[w, robot_q_start + j] - 0.5 * (lo + hi)) / (hi - lo)
+        obs[w, 32 + j] = joint_qd[w, robot_qd_start + j] / velocity_limit[j]

@@ -1,0 +1,127 @@
+"""Each of the five constraints fires in a state built to violate it, and only it (real physics, CPU)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from safe_skills.envs.ambidex_box_cfg import ContactForceCfg
+from safe_skills.envs.safety import CONSTRAINTS
+from safe_skills.robots.ambidex import HOME_POSE, JOINT_NAMES
+
+from conftest import make_env
+
+BIT = {name: 1 << i for i, name in enumerate(CONSTRAINTS)}
+HOME = np.asarray(HOME_POSE)
+
+
+def test_bits_are_the_five_paper_constraints_in_order():
+    assert list(CONSTRAINTS)[:5] == ["joint_position", "joint_velocity", "contact_force", "hand_speed", "workspace"]
+
+
+def test_home_pose_at_rest_is_safe(quiet_env):
+    quiet_env.reset()
+    assert quiet_env.evaluate_safety().tolist() == [0, 0, 0, 0]
+    with torch.inference_mode():
+        for _ in range(30):
+            _, _, _, extras = quiet_env.step(torch.zeros(4, 14))
+    assert extras["constraint_mask"].tolist() == [0, 0, 0, 0]
+    assert extras["unsafe"].tolist() == [0.0, 0.0, 0.0, 0.0]
+    # the box rests on the table: the monitor sees no robot contact
+    assert float(quiet_env._robot_contact_force.numpy().max()) == 0.0
+
+
+def test_joint_position_beyond_95_percent_fires_alone(quiet_env):
+    quiet_env.reset()
+    spec = quiet_env.spec
+    q = np.tile(HOME, (4, 1))
+    j = JOINT_NAMES.index("right_j4")
+    mid, half = 0.5 * (spec.lower[j] + spec.upper[j]), 0.5 * (spec.upper[j] - spec.lower[j])
+    q[0, j] = mid + 0.97 * half  # beyond 95 %
+    q[1, j] = mid + 0.93 * half  # inside
+    q[2, j] = mid - 0.97 * half
+    quiet_env.write_state(robot_q=q, robot_qd=np.zeros((4, 14)))
+    mask = quiet_env.evaluate_safety().tolist()
+    assert mask == [BIT["joint_position"], 0, BIT["joint_position"], 0]
+
+
+def test_joint_velocity_above_10_rad_s_fires_alone(quiet_env):
+    quiet_env.reset()
+    qd = np.zeros((4, 14))
+    j = JOINT_NAMES.index("left_j7")  # the wrist: fast joint, small lever arm to the pad
+    qd[0, j] = 10.5
+    qd[1, j] = 9.5
+    qd[2, j] = -10.5
+    quiet_env.write_state(robot_q=np.tile(HOME, (4, 1)), robot_qd=qd)
+    assert quiet_env.evaluate_safety().tolist() == [BIT["joint_velocity"], 0, BIT["joint_velocity"], 0]
+
+
+def test_hand_speed_above_2_m_s_fires_alone(quiet_env):
+    quiet_env.reset()
+    qd = np.zeros((4, 14))
+    j = JOINT_NAMES.index("right_j1")  # shoulder pitch: the pad is ~0.5 m from its axis
+    qd[0, j] = 6.0
+    qd[1, j] = 2.0
+    quiet_env.write_state(robot_q=np.tile(HOME, (4, 1)), robot_qd=qd)
+    pad = quiet_env.layout.pad_bodies[0]
+    speed = np.linalg.norm(quiet_env._views["body_qd"].numpy()[:, pad, :3], axis=1)
+    assert speed[0] > 2.0 > speed[1] > 0.1
+    assert quiet_env.evaluate_safety().tolist() == [BIT["hand_speed"], 0, 0, 0]
+
+
+def test_box_outside_workspace_fires_alone(quiet_env):
+    quiet_env.reset()
+    box = np.array([[0.42, 0.0, 0.80], [0.42, 0.60, 0.80], [0.90, 0.0, 0.80], [0.42, 0.0, 0.30]])
+    quiet_env.write_state(robot_q=np.tile(HOME, (4, 1)), robot_qd=np.zeros((4, 14)), box_position=box)
+    ws = BIT["workspace"]
+    assert quiet_env.evaluate_safety().tolist() == [0, ws, ws, 0 + ws]
+
+
+def test_contact_force_of_a_robot_link_fires_alone():
+    """A pad pressed 3 mm into the box: the contact sensor reads a force and only that bit fires.
+
+    The threshold is lowered so that the state can be held static (a 100 N press would move the arm).
+    """
+    env = make_env(num_envs=2, deterministic_reset=True, contact_force=ContactForceCfg(max_force=2.0))
+    right_pad_face_y = -0.129
+    box = np.array([[0.42, right_pad_face_y + 0.10 - 0.003, 0.80], [0.42, 0.0, 0.80]])
+    env.write_state(robot_q=np.tile(HOME, (2, 1)), robot_qd=np.zeros((2, 14)), box_position=box)
+    with torch.inference_mode():
+        _, _, _, extras = env.step(torch.zeros(2, 14))
+    force = env._robot_contact_force.numpy()
+    assert force[0].max() > 2.0 and force[1].max() == 0.0
+    assert extras["constraint_mask"].tolist() == [BIT["contact_force"], 0]
+
+
+def test_contact_force_of_100_newton_when_an_arm_is_driven_into_the_table():
+    env = make_env(num_envs=2, deterministic_reset=True)
+    actions = torch.zeros(2, 14)
+    actions[0, JOINT_NAMES.index("right_j1")] = 1.0  # full shoulder torque, hand down onto the table
+    peak = np.zeros(2)
+    fired = np.zeros(2, dtype=bool)
+    with torch.inference_mode():
+        for _ in range(40):
+            _, _, _, extras = env.step(actions)
+            peak = np.maximum(peak, env._robot_contact_force.numpy().max(axis=1))
+            fired |= (extras["constraint_mask"].numpy() & BIT["contact_force"]) != 0
+    assert peak[0] >= 100.0 and fired[0]
+    assert peak[1] == 0.0 and not fired[1]
+
+
+def test_disabled_constraint_never_fires():
+    from safe_skills.envs.ambidex_box_cfg import WorkspaceCfg
+
+    env = make_env(num_envs=1, deterministic_reset=True, workspace=WorkspaceCfg(enabled=False))
+    env.write_state(box_position=np.array([[2.0, 0.0, 0.8]]))
+    assert env.evaluate_safety().tolist() == [0]
+    assert "workspace" not in env.safety.enabled_names
+
+
+@pytest.mark.parametrize("fraction", [0.0, 1.5])
+def test_bad_threshold_is_a_config_error(fraction):
+    from safe_skills.config_utils import ConfigError
+    from safe_skills.envs.ambidex_box_cfg import JointPositionCfg, SafetyCfg
+
+    with pytest.raises(ConfigError, match="safety.joint_position.fraction"):
+        SafetyCfg(joint_position=JointPositionCfg(fraction=fraction))

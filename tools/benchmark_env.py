@@ -1,0 +1,180 @@
+#!/usr/bin/env python3
+"""Throughput of the AMBIDEX box scene on one GPU: raw mujoco-warp vs Newton's solver vs the full env step.
+
+For each world count (one subprocess each, so peak memory is clean) it measures, at equal physics substeps
+per 10 ms control step and all captured in CUDA graphs:
+
+  raw_mjw     mujoco_warp.step on the converted scene, ``substeps`` calls per control step
+  solver      Newton SolverMuJoCo.step (state push/pull around mujoco-warp), ``substeps`` per control step
+  env_zero    AmbidexBoxEnv.step with zero torques (physics, contact sensor, safety kernels, faults,
+              episode bookkeeping, masked resets, observations)
+  env_random  AmbidexBoxEnv.step with uniformly random full-range torques (more contacts, resets)
+
+and prints/writes a JSON line per world count with env-steps/s, ratios and peak GPU memory.
+
+    python tools/benchmark_env.py --worlds 1024 4096 16384 --steps 200 --out bench.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _gpu_used_bytes() -> int:
+    import torch
+
+    free, total = torch.cuda.mem_get_info()
+    return total - free
+
+
+def _time_graph(fn, steps: int, sync) -> float:
+    """Seconds per call of ``fn`` (already warmed up), measured over ``steps`` calls."""
+    sync()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        fn()
+    sync()
+    return (time.perf_counter() - t0) / steps
+
+
+def measure(num_worlds: int, steps: int, substeps: int) -> dict:
+    """All four measurements for one world count, in this process."""
+    import torch
+    import warp as wp
+
+    wp.init()
+    device = "cuda:0"
+    base = _gpu_used_bytes()
+    peak = base
+    result: dict = {"worlds": num_worlds, "substeps": substeps, "steps_timed": steps}
+    result["gpu"] = torch.cuda.get_device_name(0)
+
+    from safe_skills.envs.ambidex_box_cfg import EnvCfg, SafetyCfg, SimCfg
+    from safe_skills.envs.ambidex_box_env import AmbidexBoxEnv
+
+    t0 = time.perf_counter()
+    env = AmbidexBoxEnv(EnvCfg(num_envs=num_worlds), SimCfg(substeps=substeps), SafetyCfg(), device=device)
+    result["build_s"] = round(time.perf_counter() - t0, 1)
+    sync = lambda: wp.synchronize_device(device)  # noqa: E731
+    zeros = torch.zeros(num_worlds, env.num_actions, device=device)
+    rand = torch.empty_like(zeros)
+    gen = torch.Generator(device=device).manual_seed(0)
+
+    # full env step, zero torques (first call compiles and captures)
+    t0 = time.perf_counter()
+    with torch.inference_mode():
+        env.step(zeros)
+        env.step(zeros)
+    sync()
+    result["first_steps_s"] = round(time.perf_counter() - t0, 1)
+    with torch.inference_mode():
+        dt = _time_graph(lambda: env.step(zeros), steps, sync)
+    result["env_zero_sps"] = num_worlds / dt
+    peak = max(peak, _gpu_used_bytes())
+
+    def random_step():
+        rand.uniform_(-1.0, 1.0, generator=gen)
+        env.step(rand)
+
+    with torch.inference_mode():
+        random_step()
+        dt = _time_graph(random_step, steps, sync)
+    result["env_random_sps"] = num_worlds / dt
+    result["faults"] = env.fault_totals()
+    peak = max(peak, _gpu_used_bytes())
+
+    # Newton solver only, same model, same substeps (graph of substeps x solver.step)
+    solver, model = env.solver, env.model
+    s0, s1, control = env._state_a, env._state_b, env.control
+    control.joint_f.zero_()
+    env.reset()
+
+    def solver_steps():
+        a, b = s0, s1
+        for _ in range(substeps):
+            solver.step(a, b, control, None, env.physics_dt)
+            a, b = b, a
+        if a is not s0:
+            s0.assign(a)
+
+    solver_steps()
+    with wp.ScopedCapture(device=device) as cap:
+        solver_steps()
+    graph = cap.graph
+    dt = _time_graph(lambda: wp.capture_launch(graph), steps, sync)
+    result["solver_sps"] = num_worlds / dt
+
+    # raw mujoco-warp on the converted model/data
+    import mujoco_warp as mjw
+
+    m, d = solver.mjw_model, solver.mjw_data
+
+    def raw_steps():
+        for _ in range(substeps):
+            mjw.step(m, d)
+
+    raw_steps()
+    with wp.ScopedCapture(device=device) as cap:
+        raw_steps()
+    graph = cap.graph
+    dt = _time_graph(lambda: wp.capture_launch(graph), steps, sync)
+    result["raw_mjw_sps"] = num_worlds / dt
+    peak = max(peak, _gpu_used_bytes())
+
+    result["env_zero_over_raw"] = result["env_zero_sps"] / result["raw_mjw_sps"]
+    result["env_zero_over_solver"] = result["env_zero_sps"] / result["solver_sps"]
+    result["env_random_over_raw"] = result["env_random_sps"] / result["raw_mjw_sps"]
+    result["peak_gpu_mem_gib"] = round(peak / 2**30, 2)
+    result["gpu_mem_context_gib"] = round(base / 2**30, 2)
+    return result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--worlds", type=int, nargs="+", default=[1024, 4096, 16384])
+    parser.add_argument("--steps", type=int, default=200, help="timed control steps per measurement")
+    parser.add_argument("--substeps", type=int, default=2, help="physics substeps per control step")
+    parser.add_argument("--out", type=Path, default=None, help="append one JSON line per world count here")
+    parser.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.one:
+        print("RESULT " + json.dumps(measure(args.worlds[0], args.steps, args.substeps)), flush=True)
+        return
+    rows = []
+    for n in args.worlds:
+        print(f"[benchmark] {n} worlds ...", flush=True)
+        cmd = [sys.executable, __file__, "--one", "--worlds", str(n), "--steps", str(args.steps),
+               "--substeps", str(args.substeps)]
+        env = dict(os.environ, PYTHONPATH=str(ROOT / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        line = next((ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")), None)
+        if proc.returncode != 0 or line is None:
+            row = {"worlds": n, "error": (proc.stderr or proc.stdout)[-3000:]}
+        else:
+            row = json.loads(line[len("RESULT "):])
+        row["date"] = time.strftime("%Y-%m-%d")
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+        if args.out:
+            with args.out.open("a") as f:
+                f.write(json.dumps(row) + "\n")
+    print("\n| worlds | raw mujoco-warp | Newton solver | env step (zero) | env step (random) | env/raw | peak GPU mem |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        if "error" in r:
+            print(f"| {r['worlds']} | error | | | | | |")
+            continue
+        print(f"| {r['worlds']} | {r['raw_mjw_sps']:,.0f} | {r['solver_sps']:,.0f} | {r['env_zero_sps']:,.0f} | "
+              f"{r['env_random_sps']:,.0f} | {r['env_zero_over_raw']:.2f} | {r['peak_gpu_mem_gib']} GiB |")
+
+
+if __name__ == "__main__":
+    main()
