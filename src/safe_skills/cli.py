@@ -8,6 +8,7 @@ from pathlib import Path
 
 COMMANDS = {
     "rollout": "run the env with random torques; print violation rates, safety rate and env steps/s",
+    "train": "train SASD (or the SD baseline) skills: safe-skills train +experiment=sasd_eps005",
 }
 
 USAGE = "usage: safe-skills <command> [key=value ...] [-m for a Hydra multirun]\n\ncommands:\n" + "\n".join(
@@ -23,12 +24,13 @@ def _task(command: str):
         from hydra.core.hydra_config import HydraConfig
 
         from safe_skills.config_utils import ConfigError
+        from safe_skills.runners.checkpoints import CheckpointError
 
         module = importlib.import_module(f"safe_skills.commands.{command}")
         run_dir = Path(HydraConfig.get().runtime.output_dir)
         try:
             module.run(cfg, run_dir)
-        except (ConfigError, FileNotFoundError) as err:
+        except (ConfigError, FileNotFoundError, CheckpointError) as err:
             print(f"safe-skills {command}: error: {err}", file=sys.stderr)
             sys.exit(2)
 

@@ -55,6 +55,10 @@ class AmbidexBoxEnv:
       over their ranges (14) and joint velocities divided by their speed limits (14);
     - ``box_pose`` (12): the box position and rotation matrix, the skill discriminator's input.
 
+    ``extras`` of a step hold, besides rsl-rl-lib's ``time_outs`` and ``log``: ``unsafe`` (I(s_{t+1}) as
+    float), ``constraint_mask`` (its per-constraint bits), and ``next_state``/``next_box_pose``, the policy
+    observation and box pose of s_{t+1} *before* the auto-reset (they differ from ``obs`` where ``done``).
+
     The returned tensors are the env's own buffers, overwritten by the next step.
     """
 
@@ -220,12 +224,16 @@ class AmbidexBoxEnv:
         self._nonfinite_actions = zeros(1, wp.int32)
         self._obs = zeros((n, K.OBS_DIM), wp.float32)
         self._box_pose = zeros((n, K.BOX_POSE_DIM), wp.float32)
+        self._next_obs = zeros((n, K.OBS_DIM), wp.float32)
+        self._next_box_pose = zeros((n, K.BOX_POSE_DIM), wp.float32)
 
         t = wp.to_torch
         self._actions_t = t(self._actions)
         self._episode_length_t = t(self._episode_length)
         self._obs_t = t(self._obs)
         self._box_pose_t = t(self._box_pose)
+        self._next_obs_t = t(self._next_obs)
+        self._next_box_pose_t = t(self._next_box_pose)
         self._time_out_t = t(self._time_out)
         self._done_t = t(self._done)
         self._fault_t = t(self._fault)
@@ -296,6 +304,8 @@ class AmbidexBoxEnv:
             "time_outs": self._time_out_t,
             "unsafe": wp.to_torch(self.safety.unsafe),
             "constraint_mask": wp.to_torch(self.safety.mask),
+            "next_state": self._next_obs_t,
+            "next_box_pose": self._next_box_pose_t,
             "log": self._log_metrics(),
         }
         return self._observations, self._rewards_t, self._done_t, extras
@@ -367,6 +377,7 @@ class AmbidexBoxEnv:
             device=dev,
         )
         self.safety.end_episodes(self._done)
+        self._observe(self._next_obs, self._next_box_pose)  # s_{t+1} before any reset replaces it
         self._reset_masked_worlds()
         self._observe()
 
@@ -398,7 +409,7 @@ class AmbidexBoxEnv:
             self.model, self._state_a.joint_q, self._state_a.joint_qd, self._state_a, mask=self._articulation_mask
         )
 
-    def _observe(self) -> None:
+    def _observe(self, obs: wp.array | None = None, box_pose: wp.array | None = None) -> None:
         lay = self.layout
         wp.launch(
             K.observe_kernel,
@@ -415,8 +426,8 @@ class AmbidexBoxEnv:
                 self._joint_lower,
                 self._joint_upper,
                 self._velocity_limit,
-                self._obs,
-                self._box_pose,
+                self._obs if obs is None else obs,
+                self._box_pose if box_pose is None else box_pose,
             ],
             device=self._wp_device,
         )

@@ -1,0 +1,37 @@
+# safe-skills train: SASD (Algorithm 1) or the SD baseline on the AMBIDEX box scene.
+defaults:
+  - env: ambidex_box
+  - sim: default
+  - safety: default
+  - algo: sasd
+  - _self_
+
+device: auto          # auto (cuda when a GPU is visible, else cpu with 16 worlds), cpu, cuda, cuda:N
+seed: 0
+resume: null          # path of a checkpoint (.pt) to continue from
+
+skill:
+  dim: 3              # dimension of z on the unit hypersphere
+  steps_per_skill: 100  # n: a skill is held for n control steps, then redrawn (n_train = 100)
+
+train:
+  max_iterations: 1000  # total PPO iterations of the run (resume continues up to this number)
+  num_steps_per_env: 24 # rollout length per iteration
+  save_interval: 50
+
+policy:               # pi(a|s,z): 4 x 256 (paper IV-D)
+  hidden_dims: [256, 256, 256, 256]
+  activation: elu
+  init_std: 0.5
+value:                # value function: 4 x 512
+  hidden_dims: [512, 512, 512, 512]
+  activation: elu
+
+hydra:
+  run:
+    dir: runs/train/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: runs/train-multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra:job.num}_${hydra:job.override_dirname}
+  job:
+    chdir: false

@@ -1,0 +1,93 @@
+"""``safe-skills train``: SASD (Algorithm 1) or the SD baseline, on rsl-rl-lib's runner."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from safe_skills.commands.common import make_env, resolve_device, seed_everything
+from safe_skills.config_utils import ConfigError, require
+
+
+def build_train_cfg(cfg: DictConfig) -> dict:
+    """The rsl-rl-lib train config (runner, actor, critic, algorithm) from the Hydra config."""
+    algo = OmegaConf.to_container(cfg.algo, resolve=True)
+    eps = algo.get("epsilon")
+    require(isinstance(eps, (int, float)) and 0.0 < eps < 1.0, "algo.epsilon", eps, "a probability in (0, 1)")
+    train = cfg.train
+    require(isinstance(train.max_iterations, int) and train.max_iterations >= 1, "train.max_iterations",
+            train.max_iterations, "an integer >= 1")
+    require(isinstance(train.num_steps_per_env, int) and train.num_steps_per_env >= 1, "train.num_steps_per_env",
+            train.num_steps_per_env, "an integer >= 1")
+    require(isinstance(train.save_interval, int) and train.save_interval >= 1, "train.save_interval",
+            train.save_interval, "an integer >= 1")
+    ppo = dict(algo.pop("ppo"))
+    return {
+        "num_steps_per_env": train.num_steps_per_env,
+        "save_interval": train.save_interval,
+        "obs_groups": {"actor": ["policy"], "critic": ["policy"]},
+        "logger": "tensorboard",
+        "check_for_nan": False,  # the env isolates and counts non-finite worlds itself, without host syncs
+        "actor": {
+            "class_name": "MLPModel",
+            "hidden_dims": list(cfg.policy.hidden_dims),
+            "activation": cfg.policy.activation,
+            "obs_normalization": True,
+            "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": float(cfg.policy.init_std),
+                                 "std_type": "scalar"},
+        },
+        "critic": {
+            "class_name": "MLPModel",
+            "hidden_dims": list(cfg.value.hidden_dims),
+            "activation": cfg.value.activation,
+            "obs_normalization": True,
+        },
+        "algorithm": {"class_name": "safe_skills.algorithms.sasd:SASD", **ppo, **algo},
+    }
+
+
+def fingerprint(cfg: DictConfig, env, train_cfg: dict) -> dict:
+    """Settings a checkpoint must share with the config it is resumed or evaluated under."""
+    return {
+        "format": "safe-skills/sasd-1",
+        "state_dim": int(env.state_dim),
+        "skill_dim": int(cfg.skill.dim),
+        "num_actions": int(env.num_actions),
+        "policy_hidden_dims": list(train_cfg["actor"]["hidden_dims"]),
+        "value_hidden_dims": list(train_cfg["critic"]["hidden_dims"]),
+        "discriminator_hidden_dims": list(cfg.algo.discriminator.hidden_dims),
+        "discriminator_constraint": str(cfg.algo.discriminator.constraint),
+        "safety_critic_hidden_dims": list(cfg.algo.safety_critic.hidden_dims),
+        "safety_enabled": bool(cfg.algo.safety_enabled),
+    }
+
+
+def run(cfg: DictConfig, run_dir: Path) -> None:
+    """Build env, skill sampler and runner; resume if asked; train to ``train.max_iterations``."""
+    from safe_skills.envs.skill_env import SkillConditionedEnv
+    from safe_skills.runners import SASDRunner
+    from safe_skills.skills import SkillSampler
+
+    seed_everything(cfg.seed)
+    device = resolve_device(cfg.device)
+    train_cfg = build_train_cfg(cfg)
+    base_env = make_env(cfg, device)
+    sampler = SkillSampler(base_env.num_envs, cfg.skill.dim, cfg.skill.steps_per_skill,
+                           base_env.max_episode_length, device, seed=int(cfg.seed))
+    env = SkillConditionedEnv(base_env, sampler)
+    mode = "SASD (epsilon = %g)" % cfg.algo.epsilon if cfg.algo.safety_enabled else "SD (no safety term)"
+    print(f"[train] {mode} on {base_env.num_envs} worlds, device {device}, run directory {run_dir}", flush=True)
+    runner = SASDRunner(env, train_cfg, run_dir, device, fingerprint(cfg, env, train_cfg), skill_sampler=sampler)
+    if cfg.resume:
+        runner.load(str(cfg.resume))
+        print(f"[train] resumed from {cfg.resume} after {runner.completed_iterations} iterations "
+              f"(lambda = {runner.alg.multiplier.value:.4f})", flush=True)
+    remaining = cfg.train.max_iterations - runner.completed_iterations
+    if remaining <= 0:
+        raise ConfigError(
+            f"train.max_iterations={cfg.train.max_iterations} is not allowed: the checkpoint already has "
+            f"{runner.completed_iterations} iterations; raise train.max_iterations to continue"
+        )
+    runner.learn(remaining)
+    print(f"[train] done: {runner.completed_iterations} iterations; checkpoints in {run_dir / 'checkpoints'}")

@@ -1,0 +1,50 @@
+"""The safety critic Q_safe(s, a): a discounted probability of future failure, with a target network."""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+from torch import nn
+
+from safe_skills.models.discriminator import mlp
+
+
+class SafetyCritic(nn.Module):
+    """Q_safe(s, a) = tanh(MLP([s, a])) on the state without the skill (paper IV-D: 4 x 512, tanh output).
+
+    ``target`` is the delayed copy Qbar_safe used in the Bellman target (Eq. 4), updated by Polyak averaging.
+    """
+
+    def __init__(self, state_dim: int, action_dim: int, hidden_dims: list[int] | tuple[int, ...] = (512,) * 4):
+        super().__init__()
+        self.state_dim, self.action_dim = state_dim, action_dim
+        self.net = nn.Sequential(*mlp(state_dim + action_dim, list(hidden_dims), 1, nn.ELU))
+        self.target = copy.deepcopy(self.net)
+        for p in self.target.parameters():
+            p.requires_grad_(False)
+
+    def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Q_safe(s, a), shape (...,); actions are clamped to the env's range [-1, 1] first."""
+        return torch.tanh(self.net(torch.cat([state, action.clamp(-1.0, 1.0)], dim=-1))).squeeze(-1)
+
+    @torch.no_grad()
+    def target_value(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Qbar_safe(s, a) from the delayed target network."""
+        return torch.tanh(self.target(torch.cat([state, action.clamp(-1.0, 1.0)], dim=-1))).squeeze(-1)
+
+    @staticmethod
+    def bellman_target(
+        unsafe: torch.Tensor, next_value: torch.Tensor, bootstrap: torch.Tensor, gamma: float
+    ) -> torch.Tensor:
+        """I(s) + (1 - I(s)) * gamma * Qbar(s', a') (Eq. 4); ``bootstrap`` = 0 ends the episode without one.
+
+        An unsafe state is absorbing: its target is 1 whatever follows.
+        """
+        return unsafe + (1.0 - unsafe) * gamma * bootstrap * next_value
+
+    @torch.no_grad()
+    def update_target(self, tau: float) -> None:
+        """Qbar <- (1 - tau) Qbar + tau Q."""
+        for p_target, p in zip(self.target.parameters(), self.net.parameters()):
+            p_target.lerp_(p, tau)

@@ -1,0 +1,97 @@
+"""rsl-rl-lib's OnPolicyRunner for SASD: atomic safe checkpoints, exact resume, Ctrl-C saving, SASD scalars."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from rsl_rl.runners import OnPolicyRunner
+from safe_skills.runners.checkpoints import check_fingerprint, load_checkpoint, save_checkpoint
+
+
+class SASDRunner(OnPolicyRunner):
+    """Runs Algorithm 1 through rsl-rl-lib's learning loop.
+
+    Checkpoints go to ``<run_dir>/checkpoints/model_<iteration>.pt`` and ``latest.pt``; each holds the
+    networks, optimisers, lambda, observation normalisers, the skill sampler and the number of finished
+    iterations, plus a fingerprint of the settings that must match on resume.
+    """
+
+    def __init__(self, env, train_cfg: dict, run_dir: Path, device: str, fingerprint: dict, skill_sampler=None):
+        self.run_dir = Path(run_dir)
+        self.fingerprint = fingerprint
+        self.skill_sampler = skill_sampler
+        self.completed_iterations = 0
+        self._total_iterations = 0
+        super().__init__(env, train_cfg, log_dir=str(self.run_dir), device=device)
+        self._rsl_log = self.logger.log
+        self.logger.log = self._log_iteration  # type: ignore[method-assign]
+
+    # ------------------------------------------------------------------------------------------
+    def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = True) -> None:
+        """Train for ``num_learning_iterations`` more iterations; Ctrl-C saves a checkpoint, then re-raises."""
+        self._total_iterations = self.completed_iterations + num_learning_iterations
+        self._t_start = time.perf_counter()
+        self._steps_start = 0
+        try:
+            super().learn(num_learning_iterations, init_at_random_ep_len=init_at_random_ep_len)
+        except KeyboardInterrupt:
+            path = self.save_named("interrupted.pt")
+            print(f"\n[train] interrupted: saved {path} after {self.completed_iterations} iterations", flush=True)
+            raise
+
+    def _log_iteration(self, **kwargs) -> None:
+        kwargs["print_minimal"] = True
+        self._rsl_log(**kwargs)
+        it = kwargs["it"]
+        self.completed_iterations = it + 1
+        stats = dict(getattr(self.alg, "iteration_stats", {}))
+        writer = self.logger.writer
+        if writer is not None:
+            for key, value in stats.items():
+                writer.add_scalar(key, value, it)
+        steps = self.cfg["num_steps_per_env"] * self.env.num_envs
+        sps = steps / max(kwargs["collect_time"] + kwargs["learn_time"], 1e-9)
+        safety = self._recent_env_log("Safety/safety_rate")
+        print(
+            f"[train] iteration {it + 1}/{self._total_iterations} | {steps * (it + 1):,} env steps | "
+            f"{sps:,.0f} steps/s | discovery reward {stats.get('SASD/discovery_reward', float('nan')):.4f} | "
+            f"safety rate {safety:.3f} | lambda {stats.get('SASD/lambda', 0.0):.3f} | "
+            f"Q_safe {stats.get('SASD/mean_q_safe', float('nan')):.3f}",
+            flush=True,
+        )
+
+    def _recent_env_log(self, key: str) -> float:
+        """The env's latest value of a logged metric (NaN before any episode has finished)."""
+        unwrapped = self.env.unwrapped
+        stats = unwrapped.safety.recent_episode_stats()
+        return float(stats[key]) if key in stats else float("nan")
+
+    # ------------------------------------------------------------------------------------------
+    def save(self, path: str, infos: dict | None = None) -> None:
+        """Called by the learning loop with ``<log_dir>/model_<it>.pt``: write it under checkpoints/."""
+        self.save_named(Path(path).name, infos)
+
+    def save_named(self, name: str, infos: dict | None = None) -> Path:
+        """Write ``checkpoints/<name>`` and ``checkpoints/latest.pt`` atomically; returns the path."""
+        payload = self.alg.save()
+        payload["iter"] = self.completed_iterations
+        payload["fingerprint"] = self.fingerprint
+        payload["infos"] = infos or {}
+        if self.skill_sampler is not None:
+            payload["skill_sampler"] = self.skill_sampler.state_dict()
+        path = self.run_dir / "checkpoints" / name
+        save_checkpoint(payload, path)
+        save_checkpoint(payload, path.with_name("latest.pt"))
+        return path
+
+    def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location=None) -> dict:
+        """Resume from ``path``: networks, optimisers, lambda, normalisers, sampler, iteration count."""
+        payload = load_checkpoint(path, map_location=map_location or self.device)
+        check_fingerprint(payload, self.fingerprint, path)
+        self.alg.load(payload, load_cfg, strict)
+        self.completed_iterations = int(payload["iter"])
+        self.current_learning_iteration = self.completed_iterations
+        if self.skill_sampler is not None and "skill_sampler" in payload:
+            self.skill_sampler.load_state_dict(payload["skill_sampler"])
+        return payload.get("infos", {})

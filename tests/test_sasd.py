@@ -1,0 +1,161 @@
+"""SASD's parts: discriminator, reward, safety critic target, lambda, the Lagrangian gradient, skills."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from safe_skills.algorithms.lagrange import LagrangeMultiplier
+from safe_skills.algorithms.sasd import SafetyLagrangianTerm
+from safe_skills.config_utils import ConfigError
+from safe_skills.models import SafetyCritic, SkillDiscriminator
+from safe_skills.skills import SkillSampler
+
+
+def test_phi_is_1_lipschitz():
+    torch.manual_seed(0)
+    disc = SkillDiscriminator(12, 3)
+    x = torch.randn(4096, 12)
+    for _ in range(30):  # let the spectral-norm power iterations converge (train mode)
+        disc(x)
+    disc.eval()
+    a, b = torch.randn(2000, 12) * 2.0, torch.randn(2000, 12) * 2.0
+    with torch.no_grad():
+        ratio = (disc(a) - disc(b)).norm(dim=-1) / (a - b).norm(dim=-1)
+    assert ratio.max() <= 1.0 + 1e-2
+    assert ratio.max() > 0.0  # not constant
+
+
+def test_reward_matches_hand_computation():
+    disc = SkillDiscriminator(2, 2, hidden_dims=[], constraint="metra_dual")  # phi(s) = W s + c
+    with torch.no_grad():
+        disc.phi[0].weight.copy_(torch.tensor([[1.0, 2.0], [0.0, -1.0]]))
+        disc.phi[0].bias.copy_(torch.tensor([5.0, -3.0]))
+    s = torch.tensor([[1.0, 1.0]])
+    s_next = torch.tensor([[2.0, 0.0]])
+    z = torch.tensor([[0.6, 0.8]])
+    # phi(s') - phi(s) = W (s' - s) = [1*1 + 2*(-1), 0*1 + (-1)(-1)] = [-1, 1]; r = -0.6 + 0.8 = 0.2
+    assert disc.reward(s, s_next, z).item() == pytest.approx(0.2, abs=1e-6)
+
+
+def test_discriminator_training_raises_the_reward_along_z():
+    torch.manual_seed(1)
+    disc = SkillDiscriminator(12, 2, hidden_dims=[64, 64])
+    opt = torch.optim.Adam(disc.parameters(), lr=1e-3)
+    s = torch.randn(512, 12)
+    z = torch.nn.functional.normalize(torch.randn(512, 2), dim=-1)
+    s_next = s.clone()
+    s_next[:, :2] += 0.1 * z  # the box moved along z
+    before = disc.reward(s, s_next, z).mean().item()
+    for _ in range(200):
+        loss = disc.loss(s, s_next, z)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    after = disc.reward(s, s_next, z).mean().item()
+    assert after > before + 0.03 and after <= 0.1 + 1e-2  # 1-Lipschitz caps it at |s' - s| = 0.1
+
+
+def test_safety_critic_target():
+    gamma = 0.9
+    q_next = torch.tensor([0.5, 0.5, 0.5, 0.2])
+    unsafe = torch.tensor([1.0, 0.0, 0.0, 1.0])
+    bootstrap = torch.tensor([1.0, 1.0, 0.0, 0.0])  # truncation bootstraps; a fault ends without one
+    target = SafetyCritic.bellman_target(unsafe, q_next, bootstrap, gamma)
+    assert target.tolist() == pytest.approx([1.0, 0.45, 0.0, 1.0])
+
+
+def test_safety_critic_output_is_tanh_bounded_and_target_is_delayed():
+    critic = SafetyCritic(5, 2, hidden_dims=[16])
+    s, a = torch.randn(64, 5) * 10, torch.randn(64, 2) * 10
+    q = critic(s, a)
+    assert q.shape == (64,) and (q.abs() <= 1).all()
+    assert torch.allclose(critic.target_value(s, a), q.detach())
+    with torch.no_grad():
+        for p in critic.net.parameters():
+            p.add_(0.5)
+    critic.update_target(0.1)
+    diff_target = (critic.target_value(s, a) - critic(s, a)).abs().max()
+    assert diff_target > 1e-3  # the target moved only 10 % of the way
+
+
+def test_lambda_rises_falls_and_stays_non_negative():
+    lam = LagrangeMultiplier(epsilon=0.05, init=0.0, lr=0.5)
+    values = [lam.update(0.3) for _ in range(3)]
+    assert values[0] > 0 and values[1] > values[0] and values[2] > values[1]
+    falling = [lam.update(0.0) for _ in range(50)]
+    assert falling[0] < values[-1] and min(falling) == 0.0 and all(v >= 0.0 for v in falling)
+    pid = LagrangeMultiplier(epsilon=0.05, pid=True)
+    assert pid.update(0.5) > 0 and pid.update(0.5) > 0
+    assert all(pid.update(0.0) >= 0.0 for _ in range(20))
+    off = LagrangeMultiplier(epsilon=0.05, enabled=False, init=3.0)
+    assert off.value == 0.0 and off.update(0.9) == 0.0
+    for eps in (0.0, 1.0, -0.1, 1.5):
+        with pytest.raises(ConfigError, match="algo.epsilon"):
+            LagrangeMultiplier(epsilon=eps)
+
+
+def test_lagrangian_gradient_reaches_the_actor_and_lowers_q_safe():
+    from rsl_rl.models import MLPModel
+
+    torch.manual_seed(0)
+    obs = TensorDict({"policy": torch.randn(256, 6), "state": torch.randn(256, 4)}, batch_size=[256])
+    actor = MLPModel(obs, {"actor": ["policy"]}, "actor", 2, hidden_dims=[32], activation="elu",
+                     distribution_cfg={"class_name": "GaussianDistribution", "init_std": 0.3})
+    critic = SafetyCritic(4, 2, hidden_dims=[])  # toy critic: Q = tanh(w . [s, a]), rising with a_0
+    with torch.no_grad():
+        critic.net[0].weight.copy_(torch.tensor([[0.0, 0.0, 0.0, 0.0, 1.0, 0.0]]))
+        critic.net[0].bias.zero_()
+    for p in critic.parameters():
+        p.requires_grad_(False)
+    term = SafetyLagrangianTerm(critic, LagrangeMultiplier(epsilon=0.05, init=1.0), active=True)
+    batch = type("Batch", (), {"observations": obs})()
+    optimizer = torch.optim.SGD(actor.parameters(), lr=0.5)
+
+    def q_of_mean():
+        with torch.no_grad():
+            actor(obs, stochastic_output=True)
+            return critic(obs["state"], actor.output_mean).mean().item()
+
+    before = q_of_mean()
+    for step in range(30):
+        actor(obs, stochastic_output=True)
+        loss = term.compute_loss(actor, batch, 256)
+        optimizer.zero_grad()
+        loss.backward()
+        if step == 0:
+            grads = [p.grad for p in actor.parameters() if p.grad is not None]
+            assert grads and sum(g.abs().sum().item() for g in grads) > 0.0
+        optimizer.step()
+    assert q_of_mean() < before - 0.1
+
+
+def test_skill_sampler_unit_norm_switch_every_n_and_fresh_draw_at_reset():
+    sampler = SkillSampler(num_envs=5, skill_dim=3, steps_per_skill=4, horizon=300, device="cpu", seed=0)
+    assert torch.allclose(sampler.skills.norm(dim=-1), torch.ones(5))
+    no_done = torch.zeros(5, dtype=torch.bool)
+    history = [sampler.skills.clone()]
+    switches = []
+    for _ in range(12):
+        switches.append(sampler.step(no_done).clone())
+        history.append(sampler.skills.clone())
+        assert torch.allclose(sampler.skills.norm(dim=-1), torch.ones(5), atol=1e-6)
+    # a switch exactly every 4 steps, for every world
+    assert [bool(s.all()) for s in switches] == [i % 4 == 3 for i in range(12)]
+    assert all(not s.any() for i, s in enumerate(switches) if i % 4 != 3)
+    for i in range(12):
+        changed = ~torch.isclose(history[i + 1], history[i]).all(dim=-1)
+        assert torch.equal(changed, switches[i])
+    done = torch.tensor([True, False, False, False, True])
+    before = sampler.skills.clone()
+    switched = sampler.step(done)
+    assert switched.tolist() == done.tolist()
+    assert not torch.allclose(sampler.skills[0], before[0]) and torch.equal(sampler.skills[1], before[1])
+    assert sampler.steps_held.tolist() == [0, 1, 1, 1, 0]
+
+
+@pytest.mark.parametrize("n", [0, 301])
+def test_skill_sampler_rejects_n_outside_1_to_T(n):
+    with pytest.raises(ConfigError, match="skill.steps_per_skill"):
+        SkillSampler(num_envs=2, skill_dim=3, steps_per_skill=n, horizon=300, device="cpu")

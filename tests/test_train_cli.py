@@ -1,0 +1,82 @@
+"""``safe-skills train`` end to end on the CPU: TensorBoard events, checkpoints, resume, bad input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from test_cli import run_cli
+
+TRAIN = ["train", "+experiment=sasd_eps005", "env.num_envs=16", "device=cpu", "train.num_steps_per_env=8"]
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> Path:
+    run_dir = tmp_path_factory.mktemp("train") / "run"
+    proc = run_cli(*TRAIN, "train.max_iterations=2", f"hydra.run.dir={run_dir}", cwd=run_dir.parent)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "[train] iteration 2/2" in proc.stdout
+    return run_dir
+
+
+def test_two_iterations_write_events_and_checkpoints(trained):
+    assert list(trained.glob("events.out.tfevents.*"))
+    assert (trained / "checkpoints" / "latest.pt").is_file()
+    assert (trained / ".hydra" / "config.yaml").is_file()
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(trained))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    for tag in ("SASD/lambda", "SASD/mean_q_safe", "SASD/discovery_reward", "Safety/safety_rate",
+                "Safety/violation_rate/workspace", "Loss/discriminator", "Loss/safety_critic",
+                "Loss/surrogate", "Loss/safety_lagrangian", "Perf/total_fps"):
+        assert tag in tags, tag
+    assert len(events.Scalars("SASD/lambda")) == 2
+    ckpt = torch.load(trained / "checkpoints" / "latest.pt", weights_only=True)
+    assert ckpt["iter"] == 2
+    assert ckpt["lagrange"]["value"] >= 0.0
+
+
+def test_resume_continues_at_iteration_3_with_the_same_lambda(trained, tmp_path):
+    ckpt = torch.load(trained / "checkpoints" / "latest.pt", weights_only=True)
+    proc = run_cli(*TRAIN, "train.max_iterations=3", f"resume={trained / 'checkpoints' / 'latest.pt'}",
+                   f"hydra.run.dir={tmp_path / 'resumed'}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert f"after 2 iterations (lambda = {ckpt['lagrange']['value']:.4f})" in proc.stdout
+    assert "[train] iteration 3/3" in proc.stdout and "iteration 1/" not in proc.stdout
+    resumed = torch.load(tmp_path / "resumed" / "checkpoints" / "latest.pt", weights_only=True)
+    assert resumed["iter"] == 3
+
+
+def test_checkpoint_of_another_config_and_corrupt_files_are_refused(trained, tmp_path):
+    latest = trained / "checkpoints" / "latest.pt"
+    proc = run_cli(*TRAIN, "skill.dim=5", "train.max_iterations=3", f"resume={latest}",
+                   f"hydra.run.dir={tmp_path / 'a'}", cwd=tmp_path)
+    assert proc.returncode == 2 and "skill_dim: checkpoint 3, config 5" in proc.stderr
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"not a checkpoint at all")
+    proc = run_cli(*TRAIN, f"resume={corrupt}", f"hydra.run.dir={tmp_path / 'b'}", cwd=tmp_path)
+    assert proc.returncode == 2 and "cannot be read" in proc.stderr
+    proc = run_cli(*TRAIN, f"resume={tmp_path / 'missing.pt'}", f"hydra.run.dir={tmp_path / 'c'}", cwd=tmp_path)
+    assert proc.returncode == 2 and "does not exist" in proc.stderr
+
+
+def test_bad_train_config_values_name_the_key(tmp_path):
+    proc = run_cli(*TRAIN, "algo.epsilon=1.5", f"hydra.run.dir={tmp_path / 'a'}", cwd=tmp_path)
+    assert proc.returncode == 2 and "algo.epsilon=1.5" in proc.stderr
+    proc = run_cli(*TRAIN, "skill.steps_per_skill=400", f"hydra.run.dir={tmp_path / 'b'}", cwd=tmp_path)
+    assert proc.returncode == 2 and "skill.steps_per_skill=400" in proc.stderr
+    proc = run_cli("train", "+experiment=sasd_eps999", "device=cpu", cwd=tmp_path)
+    assert proc.returncode != 0 and "sasd_eps999" in proc.stderr
+
+
+def test_sd_baseline_keeps_lambda_at_zero(tmp_path):
+    proc = run_cli("train", "+experiment=sd", "env.num_envs=16", "device=cpu", "train.num_steps_per_env=8",
+                   "train.max_iterations=1", f"hydra.run.dir={tmp_path / 'sd'}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "SD (no safety term)" in proc.stdout
+    ckpt = torch.load(tmp_path / "sd" / "checkpoints" / "latest.pt", weights_only=True)
+    assert ckpt["lagrange"]["value"] == 0.0 and ckpt["fingerprint"]["safety_enabled"] is False
