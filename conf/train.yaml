@@ -15,7 +15,7 @@ skill:
   steps_per_skill: 100  # n: a skill is held for n control steps, then redrawn (n_train = 100)
 
 train:
-  max_iterations: 1000  # total PPO iterations of the run (resume continues up to this number)
+  max_iterations: null  # total PPO iterations (resume continues up to it); null: 1000 on CUDA, 20 on the CPU
   num_steps_per_env: 24 # rollout length per iteration
   save_interval: 50
 

@@ -125,3 +125,51 @@ def test_bad_threshold_is_a_config_error(fraction):
 
     with pytest.raises(ConfigError, match="safety.joint_position.fraction"):
         SafetyCfg(joint_position=JointPositionCfg(fraction=fraction))
+
+
+from dataclasses import dataclass  # noqa: E402
+
+import warp as wp  # noqa: E402
+
+from safe_skills.envs.safety import SafetyConstraint, SceneView, register_constraint  # noqa: E402
+
+
+@dataclass
+class BoxHeightCfg:
+    enabled: bool = True
+    max_z: float = 1.0
+
+
+@wp.kernel
+def box_height_kernel(scene: SceneView, max_z: float, bit: int, mask: wp.array(dtype=wp.int32)):
+    w = wp.tid()
+    p = wp.transform_get_translation(scene.body_q[w, scene.box_body]) - scene.env_origin[w]
+    if p[2] > max_z:
+        mask[w] = mask[w] | (1 << bit)
+
+
+class BoxHeight(SafetyConstraint):
+    name = "test_box_height"
+    config_type = BoxHeightCfg
+
+    def launch(self, scene, num_worlds, mask, device):
+        wp.launch(box_height_kernel, dim=num_worlds, inputs=[scene, self.cfg.max_z, self.bit, mask], device=device)
+
+
+def test_a_user_registered_constraint_counts_in_the_indicator():
+    """The docs/safety.md recipe: a new constraint with its own kernel, config and bit."""
+    from safe_skills.config_utils import ConfigError
+
+    register_constraint(BoxHeight)
+    try:
+        env = make_env(num_envs=2, deterministic_reset=True, extra={"test_box_height": {"max_z": 0.9}})
+        bit = 1 << list(CONSTRAINTS).index("test_box_height")
+        env.write_state(box_position=np.array([[0.42, 0.0, 0.95], [0.42, 0.0, 0.80]]))
+        assert env.evaluate_safety().tolist() == [bit, 0]
+        assert float(env.safety.unsafe.numpy()[0]) == 1.0
+        with pytest.raises(ConfigError, match="max_zz"):
+            make_env(num_envs=1, extra={"test_box_height": {"max_zz": 0.9}})
+        with pytest.raises(ConfigError, match="unregistered"):
+            make_env(num_envs=1, extra={"no_such_constraint": {}})
+    finally:
+        CONSTRAINTS.pop("test_box_height", None)

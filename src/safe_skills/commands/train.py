@@ -16,8 +16,8 @@ def build_train_cfg(cfg: DictConfig) -> dict:
     eps = algo.get("epsilon")
     require(isinstance(eps, (int, float)) and 0.0 < eps < 1.0, "algo.epsilon", eps, "a probability in (0, 1)")
     train = cfg.train
-    require(isinstance(train.max_iterations, int) and train.max_iterations >= 1, "train.max_iterations",
-            train.max_iterations, "an integer >= 1")
+    require(train.max_iterations is None or (isinstance(train.max_iterations, int) and train.max_iterations >= 1),
+            "train.max_iterations", train.max_iterations, "an integer >= 1 or null")
     require(isinstance(train.num_steps_per_env, int) and train.num_steps_per_env >= 1, "train.num_steps_per_env",
             train.num_steps_per_env, "an integer >= 1")
     require(isinstance(train.save_interval, int) and train.save_interval >= 1, "train.save_interval",
@@ -45,6 +45,11 @@ def build_train_cfg(cfg: DictConfig) -> dict:
         },
         "algorithm": {"class_name": "safe_skills.algorithms.sasd:SASD", **ppo, **algo},
     }
+
+
+def default_max_iterations(device: str) -> int:
+    """Iterations when ``train.max_iterations`` is null: 1000 on CUDA, a short 20 on the CPU."""
+    return 1000 if str(device).startswith("cuda") else 20
 
 
 def fingerprint(cfg: DictConfig, env, train_cfg: dict) -> dict:
@@ -83,10 +88,11 @@ def run(cfg: DictConfig, run_dir: Path) -> None:
         runner.load(str(cfg.resume))
         print(f"[train] resumed from {cfg.resume} after {runner.completed_iterations} iterations "
               f"(lambda = {runner.alg.multiplier.value:.4f})", flush=True)
-    remaining = cfg.train.max_iterations - runner.completed_iterations
+    max_iterations = cfg.train.max_iterations or default_max_iterations(device)
+    remaining = max_iterations - runner.completed_iterations
     if remaining <= 0:
         raise ConfigError(
-            f"train.max_iterations={cfg.train.max_iterations} is not allowed: the checkpoint already has "
+            f"train.max_iterations={max_iterations} is not allowed: the checkpoint already has "
             f"{runner.completed_iterations} iterations; raise train.max_iterations to continue"
         )
     runner.learn(remaining)
