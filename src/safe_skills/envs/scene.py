@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import warp as wp
 
 import newton
@@ -147,8 +145,3 @@ def resolve_urdf(path: str | None) -> Path:
     from safe_skills.robots.ambidex import default_urdf_path
 
     return Path(path).expanduser() if path else default_urdf_path()
-
-
-def yaw_quat(yaw: float) -> np.ndarray:
-    """Quaternion (x, y, z, w) of a rotation by ``yaw`` about +z."""
-    return np.array([0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)])
