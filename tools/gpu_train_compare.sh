@@ -1,18 +1,57 @@
 #!/usr/bin/env bash
-# SASD (epsilon 0.05) against SD on one GPU with the same seed and env-step budget.
-# SASD runs for a wall-clock budget (SIGINT saves a checkpoint); SD then runs exactly as many iterations.
-# Usage: bash tools/gpu_train_compare.sh OUT_DIR [SECONDS] [NUM_ENVS]
+# SASD (epsilon 0.05) against SD on one GPU: same seed, same world count, run side by side for the same
+# wall-clock budget (SIGINT at the end saves a checkpoint), so a run split over several device calls can go on.
+#
+#   bash tools/gpu_train_compare.sh start   RUNS_DIR SECONDS NUM_ENVS [OVERRIDES...]  # launch both (detached)
+#   bash tools/gpu_train_compare.sh resume  RUNS_DIR SECONDS NUM_ENVS   # continue both from latest.pt
+#   bash tools/gpu_train_compare.sh wait    RUNS_DIR [MAX_SECONDS]      # until both runs have exited
+#   bash tools/gpu_train_compare.sh collect RUNS_DIR OUT_DIR            # events/configs/logs + slim checkpoints
+#
+# Runs are detached (setsid) so they outlive the device call that started them; the checkpoints they leave
+# are plain safe-skills checkpoints. "collect" writes runs.tgz (everything but checkpoints) and, per run,
+# <run>_final.pt: the last checkpoint without optimiser states (small enough to come back from a device call).
 set -uo pipefail
-out=${1:?output directory}; secs=${2:-200}; n=${3:-4096}
-mkdir -p "$out"
-common=(env.num_envs="$n" device=cuda seed=0 train.save_interval=1000000)
-start=$(date +%s)
-timeout -s INT "$secs" python -m safe_skills train +experiment=sasd_eps005 "${common[@]}" \
-  train.max_iterations=100000 hydra.run.dir="$out/sasd" > "$out/sasd.log" 2>&1
-echo "sasd wall $(( $(date +%s) - start )) s" | tee -a "$out/summary.txt"
-k=$(python -c "import torch,sys; print(torch.load(sys.argv[1], weights_only=True)['iter'])" "$out/sasd/checkpoints/latest.pt")
-echo "sasd iterations $k" | tee -a "$out/summary.txt"
-start=$(date +%s)
-timeout -s INT $(( secs + 120 )) python -m safe_skills train +experiment=sd "${common[@]}" \
-  train.max_iterations="$k" hydra.run.dir="$out/sd" > "$out/sd.log" 2>&1
-echo "sd wall $(( $(date +%s) - start )) s" | tee -a "$out/summary.txt"
+mode=${1:?start|resume|wait|collect}; runs=${2:?runs directory}
+declare -A experiment=([sasd]=sasd_eps005 [sd]=sd)
+
+launch() {  # launch NAME SECONDS NUM_ENVS [extra overrides...]
+  local name=$1 secs=$2 n=$3; shift 3
+  mkdir -p "$runs/$name"
+  setsid nohup timeout -s INT "$secs" python -m safe_skills train +experiment="${experiment[$name]}" \
+    env.num_envs="$n" device=cuda seed=0 train.max_iterations=1000000 train.save_interval=100 \
+    hydra.run.dir="$runs/$name" "$@" >> "$runs/$name.log" 2>&1 < /dev/null &
+  echo $! > "$runs/$name.pid"
+  echo "[compare] $name started (pid $(cat "$runs/$name.pid"), ${secs} s, $n worlds)"
+}
+
+case "$mode" in
+  start)
+    for name in sasd sd; do launch "$name" "${3:?seconds}" "${4:?num_envs}" "${@:5}"; done ;;
+  resume)
+    for name in sasd sd; do
+      launch "$name" "${3:?seconds}" "${4:?num_envs}" resume="$runs/$name/checkpoints/latest.pt" "${@:5}"
+    done ;;
+  wait)
+    limit=${3:-600}; t0=$(date +%s)
+    while :; do
+      alive=0
+      for name in sasd sd; do kill -0 "$(cat "$runs/$name.pid")" 2>/dev/null && alive=1; done
+      [ $alive = 0 ] && break
+      [ $(( $(date +%s) - t0 )) -ge "$limit" ] && { echo "[compare] still running after ${limit} s"; break; }
+      sleep 5
+    done
+    for name in sasd sd; do echo "== $name"; grep '^\[train\] iteration' "$runs/$name.log" | tail -n 2; done ;;
+  collect)
+    out=${3:?out directory}; mkdir -p "$out"
+    tar czf "$out/runs.tgz" --exclude=checkpoints --exclude=.git -C "$runs" .
+    for name in sasd sd; do
+      python - "$runs/$name/checkpoints/latest.pt" "$out/${name}_final.pt" <<'PY'
+import sys, torch
+payload = torch.load(sys.argv[1], map_location="cpu", weights_only=True)
+slim = {k: v for k, v in payload.items() if "optimizer" not in k}
+torch.save(slim, sys.argv[2])
+print(f"[compare] {sys.argv[2]}: iteration {slim['iter']}")
+PY
+    done ;;
+  *) echo "unknown mode $mode" >&2; exit 2 ;;
+esac

@@ -9,6 +9,7 @@ from pathlib import Path
 COMMANDS = {
     "rollout": "run the env with random torques; print violation rates, safety rate and env steps/s",
     "train": "train SASD (or the SD baseline) skills: safe-skills train +experiment=sasd_eps005",
+    "eval": "judge trained skills (safety per n and horizon, coverage, goal following, plots): checkpoint=PATH",
 }
 
 USAGE = "usage: safe-skills <command> [key=value ...] [-m for a Hydra multirun]\n\ncommands:\n" + "\n".join(

@@ -83,7 +83,8 @@ def run(cfg: DictConfig, run_dir: Path) -> None:
     env = SkillConditionedEnv(base_env, sampler)
     mode = "SASD (epsilon = %g)" % cfg.algo.epsilon if cfg.algo.safety_enabled else "SD (no safety term)"
     print(f"[train] {mode} on {base_env.num_envs} worlds, device {device}, run directory {run_dir}", flush=True)
-    runner = SASDRunner(env, train_cfg, run_dir, device, fingerprint(cfg, env, train_cfg), skill_sampler=sampler)
+    runner = SASDRunner(env, train_cfg, run_dir, device, fingerprint(cfg, env, train_cfg), skill_sampler=sampler,
+                        run_config=OmegaConf.to_container(cfg, resolve=True))
     if cfg.resume:
         runner.load(str(cfg.resume))
         print(f"[train] resumed from {cfg.resume} after {runner.completed_iterations} iterations "

@@ -91,8 +91,7 @@ class AmbidexBoxEnv:
         self._wp_device = wp.get_device(self.device)
         self._torch_device = torch.device(self.device)
         if self._wp_device.is_cuda:
-            # Warp and torch share one stream, so their work is ordered without synchronisation.
-            wp.set_stream(wp.stream_from_torch(torch.cuda.current_stream(self._torch_device)), device=self._wp_device)
+            self._share_stream_with_torch()
 
         with wp.ScopedDevice(self._wp_device):
             self._build()
@@ -266,6 +265,19 @@ class AmbidexBoxEnv:
     def get_observations(self) -> TensorDict:
         """The current observations (no simulation step)."""
         return self._observations
+
+    def _share_stream_with_torch(self) -> None:
+        """Put Warp and torch on one capturable stream, so their work is ordered without host syncs.
+
+        torch's default is the legacy null stream, which CUDA graphs cannot capture; in that case a new
+        stream becomes torch's current stream for this thread (after one synchronisation, here at build).
+        """
+        stream = torch.cuda.current_stream(self._torch_device)
+        if stream.cuda_stream == 0:
+            torch.cuda.synchronize(self._torch_device)
+            stream = torch.cuda.Stream(device=self._torch_device)
+            torch.cuda.set_stream(stream)
+        wp.set_stream(wp.stream_from_torch(stream), device=self._wp_device)
 
     def reset(self, env_mask: torch.Tensor | None = None) -> TensorDict:
         """Draw new initial states for the worlds in ``env_mask`` (bool, per world; all when ``None``).
@@ -442,6 +454,21 @@ class AmbidexBoxEnv:
 
     # ------------------------------------------------------------------------------------------
     # helpers for users and tests
+
+    def body_positions(self) -> torch.Tensor:
+        """(N, bodies_per_world, 3) body origins relative to each world's torso (a device view, copied)."""
+        lay = self.layout
+        q = wp.to_torch(self._state_a.body_q).reshape(self.num_envs, lay.bodies_per_world, 7)
+        return q[..., :3] - wp.to_torch(self._env_origin).unsqueeze(1)
+
+    def skeleton(self) -> dict:
+        """World 0's drawing recipe: (parent, child) body pairs of the robot, the box body and its edge."""
+        parent = self.model.joint_parent.numpy()[: self.model.joint_count // self.num_envs]
+        child = self.model.joint_child.numpy()[: len(parent)]
+        robot = set(self.layout.robot_bodies)
+        links = [(int(p), int(c)) for p, c in zip(parent, child) if p in robot and c in robot]
+        return {"links": links, "box_body": self.layout.box_body, "box_size": self.cfg.box.size,
+                "pad_bodies": list(self.layout.pad_bodies)}
 
     def fault_totals(self) -> dict[str, int]:
         """Worlds reset because their state went non-finite or their solver buffers overflowed (host read)."""

@@ -14,12 +14,16 @@ class SASDRunner(OnPolicyRunner):
 
     Checkpoints go to ``<run_dir>/checkpoints/model_<iteration>.pt`` and ``latest.pt``; each holds the
     networks, optimisers, lambda, observation normalisers, the skill sampler and the number of finished
-    iterations, plus a fingerprint of the settings that must match on resume.
+    iterations, a fingerprint of the settings that must match on resume, the resolved run config and the
+    model settings (so `safe-skills eval` and `safe-skills hrl` can rebuild the skill policy).
     """
 
-    def __init__(self, env, train_cfg: dict, run_dir: Path, device: str, fingerprint: dict, skill_sampler=None):
+    def __init__(self, env, train_cfg: dict, run_dir: Path, device: str, fingerprint: dict, skill_sampler=None,
+                 run_config: dict | None = None):
         self.run_dir = Path(run_dir)
         self.fingerprint = fingerprint
+        self.run_config = run_config or {}
+        self.train_cfg_for_models = {k: train_cfg[k] for k in ("actor", "critic", "obs_groups")}
         self.skill_sampler = skill_sampler
         self.completed_iterations = 0
         self._total_iterations = 0
@@ -78,6 +82,8 @@ class SASDRunner(OnPolicyRunner):
         payload["iter"] = self.completed_iterations
         payload["fingerprint"] = self.fingerprint
         payload["infos"] = infos or {}
+        payload["run_config"] = self.run_config  # the resolved Hydra config: eval/hrl rebuild env and models
+        payload["model_cfg"] = self.train_cfg_for_models
         if self.skill_sampler is not None:
             payload["skill_sampler"] = self.skill_sampler.state_dict()
         path = self.run_dir / "checkpoints" / name

@@ -1,0 +1,45 @@
+# safe-skills eval: judge a trained skill repertoire (safety under other compositions and horizons,
+# per-constraint statistics, diversity, zero-shot goal following, pictures). The scene, physics and safety
+# settings are the ones the checkpoint was trained with; only the world count is chosen here.
+defaults:
+  - _self_
+
+device: auto          # auto (cuda when a GPU is visible, else cpu), cpu, cuda or cuda:N
+seed: 0
+checkpoint: null      # a checkpoint of `safe-skills train` (.pt)
+checkpoints: []       # several checkpoints (e.g. an epsilon sweep, SASD and SD): each is evaluated, then compared
+
+env:
+  num_envs: null      # parallel episodes per measurement (null: 4096 on CUDA, 16 on the CPU)
+
+eval:
+  steps_per_skill: [10, 25, 50, 100, 150, 300]  # n values for the safety rate at T_train (Fig. 5)
+  horizon_factor: 3   # safety over time up to horizon_factor x T_train (Fig. 6)
+  stochastic: false   # false: each skill acts with the mean of pi(a|s,z); true: samples from it
+  coverage:
+    num_skills: null  # K random skills, each run from a reset for n_train steps (null: one per world)
+    cell_size: 0.05   # metres: coverage = unique cells of this size visited by the box
+  trajectories:
+    num_skills: 8     # box paths drawn in box_trajectories.png
+  goal:
+    enabled: true
+    replan_every: null       # re-choose z = normalise(phi(g) - phi(s)) every this many steps (null: n_train)
+    position_range: 0.15     # goal x, y uniform within +-this of the box's start (m), on the table
+    yaw_range: 3.141592653589793  # goal yaw uniform within +-this (rad)
+    position_tolerance: 0.05 # success: final box position within this of the goal (m)
+    rotation_tolerance: 0.35 # pose success also needs the final rotation within this of the goal (rad)
+  render:
+    enabled: true
+    num_skills: 3     # worlds shown side by side in skills.gif
+    steps: null       # control steps animated (null: 2 x n_train)
+    stride: 3         # one frame every this many control steps
+    fps: 20
+
+hydra:
+  run:
+    dir: runs/eval/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: runs/eval-multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra:job.num}
+  job:
+    chdir: false

@@ -1,0 +1,1 @@
+"""Judging a trained skill repertoire: rollouts under composition schemes, metrics, plots, animations."""

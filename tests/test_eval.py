@@ -1,0 +1,133 @@
+"""``safe-skills eval`` on the CPU: metrics on known cases, goal skills, eval.json and plots, bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+import torch
+
+from safe_skills.evaluation import metrics
+from test_cli import run_cli
+
+SHORT = ["env.num_envs=8", "env.episode_length=30", "skill.steps_per_skill=10", "device=cpu",
+         "train.num_steps_per_env=8"]
+
+
+def test_unique_cells_counts_hand_made_paths():
+    # a straight path along x from 0.01 to 0.29 m crosses cells 0..5 of 5 cm; the same path again adds none
+    x = torch.linspace(0.01, 0.29, 50)
+    path = torch.stack([x, torch.full_like(x, 0.01), torch.full_like(x, 0.01)], dim=-1)
+    assert metrics.unique_cells(path, 0.05) == 6
+    assert metrics.unique_cells(torch.stack([path, path]), 0.05) == 6
+    # a copy shifted up by 10 cm: 6 new 3-D cells, no new x-y cells; negative coordinates get their own cells
+    lifted = path + torch.tensor([0.0, 0.0, 0.1])
+    assert metrics.unique_cells(torch.cat([path, lifted]), 0.05, dims=3) == 12
+    assert metrics.unique_cells(torch.cat([path, lifted]), 0.05, dims=2) == 6
+    assert metrics.unique_cells(-path, 0.05) == 6
+    assert metrics.unique_cells(path, 0.10) == 3
+    # non-finite points are ignored
+    assert metrics.unique_cells(torch.tensor([[float("nan"), 0.0, 0.0], [0.0, 0.0, 0.0]]), 0.05) == 1
+
+
+def test_rotation_angle_and_per_skill_motion():
+    eye = torch.eye(3)
+    flip = torch.diag(torch.tensor([1.0, -1.0, -1.0]))  # a box turned upside down
+    assert math.isclose(float(metrics.rotation_angle(eye, flip)), math.pi, rel_tol=1e-5)
+    assert math.isclose(float(metrics.rotation_angle(eye, metrics.yaw_rotation(torch.tensor(0.3)))), 0.3, rel_tol=1e-5)
+    rots = metrics.random_rotation(64, torch.Generator().manual_seed(0), "cpu")
+    assert torch.allclose(rots @ rots.transpose(-1, -2), torch.eye(3).expand(64, 3, 3), atol=1e-5)
+    # 2 skills of 5 steps: the box moves 0.1 m per skill along y and turns 0.2 rad per skill
+    t = torch.arange(11, dtype=torch.float32)
+    pos = torch.stack([torch.zeros(11), 0.02 * t, torch.zeros(11)], -1).unsqueeze(1)
+    rot = metrics.yaw_rotation(0.04 * t).unsqueeze(1)
+    motion = metrics.per_skill_motion(pos, rot, 5)
+    assert motion["segments"] == 2
+    assert math.isclose(motion["mean_displacement_m"], 0.1, rel_tol=1e-4)
+    assert math.isclose(motion["mean_rotation_rad"], 0.2, rel_tol=1e-3)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    run_dir = tmp_path_factory.mktemp("evaltrain") / "run"
+    proc = run_cli("train", *SHORT, "train.max_iterations=1", f"hydra.run.dir={run_dir}", cwd=run_dir.parent)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return run_dir / "checkpoints" / "latest.pt"
+
+
+def test_goal_skill_points_from_phi_s_toward_phi_g(checkpoint):
+    from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
+
+    skills = FrozenSkills(read_skill_checkpoint(checkpoint), "cpu")
+    gen = torch.Generator().manual_seed(1)
+    s, g = torch.randn(32, 12, generator=gen), torch.randn(32, 12, generator=gen)
+    z = skills.goal_skill(s, g)
+    direction = skills.encode(g) - skills.encode(s)
+    assert torch.allclose(z.norm(dim=-1), torch.ones(32), atol=1e-5)
+    cos = (z * direction).sum(-1) / direction.norm(dim=-1)
+    assert torch.allclose(cos, torch.ones(32), atol=1e-4)  # parallel to phi(g) - phi(s), same sense
+    # following z from s increases the discovery reward direction: (phi(g) - phi(s))^T z > 0
+    assert ((direction * z).sum(-1) > 0).all()
+    assert not any(p.requires_grad for p in skills.parameters())
+
+
+def test_eval_writes_eval_json_and_plots(checkpoint, tmp_path):
+    out = tmp_path / "eval"
+    proc = run_cli("eval", f"checkpoint={checkpoint}", "env.num_envs=8", "device=cpu",
+                   "eval.steps_per_skill=[5,10,30]", "eval.render.steps=12", "eval.render.num_skills=2",
+                   f"hydra.run.dir={out}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = json.loads((out / "eval.json").read_text())
+    assert set(result["safety_rate_per_n"]) == {"5", "10", "30"}
+    assert result["T_train"] == 30 and result["horizon"] == 90
+    for n, curve in result["safety_rate_over_horizon"].items():
+        assert len(curve) == 90
+        assert all(0.0 <= v <= 1.0 for v in curve)
+        assert all(a >= b for a, b in zip(curve, curve[1:])), "a safety rate cannot rise with the horizon"
+        assert math.isclose(curve[29], result["safety_rate_per_n"][n])
+    names = result["constraints"]
+    assert names == ["joint_position", "joint_velocity", "contact_force", "hand_speed", "workspace"]
+    for name in names:
+        assert 0.0 <= result["constraint_violation_rate"][name] <= result["constraint_violation_rate_over_horizon"][name]
+        assert len(result["constraint_time_course"][name]) == 90
+    cov = result["coverage"]
+    assert cov["num_skills"] == 8 and 1 <= cov["start_cells_3d"] <= cov["cells_3d"]
+    assert cov["cells_xy"] <= cov["cells_3d"] and cov["mean_displacement_m"] >= 0.0
+    goal = result["goal_following"]
+    assert 0.0 <= goal["pose_success_rate"] <= goal["position_success_rate"] <= 1.0
+    assert goal["mean_start_position_error_m"] > 0.0
+    for name in ("safety_vs_n.png", "safety_vs_horizon.png", "constraint_time_course.png", "box_trajectories.png",
+                 "skills.gif"):
+        assert (out / name).stat().st_size > 1000, name
+        assert name in result["files"]
+    assert "safety@T_train" in proc.stdout
+
+
+def test_eval_compares_several_checkpoints(checkpoint, tmp_path):
+    out = tmp_path / "cmp"
+    proc = run_cli("eval", f"checkpoints=[{checkpoint},{checkpoint}]", "env.num_envs=4", "device=cpu",
+                   "eval.steps_per_skill=[10]", "eval.goal.enabled=false", "eval.render.enabled=false",
+                   f"hydra.run.dir={out}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = json.loads((out / "compare.json").read_text())
+    assert len(rows) == 2 and rows[0]["label"] == "SASD eps=0.05"
+    assert rows[0]["safety_rate_per_n"] == rows[1]["safety_rate_per_n"]  # same checkpoint, same seeds
+    assert (out / "compare.png").stat().st_size > 1000
+    assert "| SASD eps=0.05 |" in (out / "compare.md").read_text()
+
+
+def test_eval_bad_input_gives_clear_errors(checkpoint, tmp_path):
+    proc = run_cli("eval", f"checkpoint={tmp_path / 'missing.pt'}", "device=cpu", f"hydra.run.dir={tmp_path / 'a'}",
+                   cwd=tmp_path)
+    assert proc.returncode == 2 and "missing.pt does not exist" in proc.stderr
+    proc = run_cli("eval", "device=cpu", f"hydra.run.dir={tmp_path / 'b'}", cwd=tmp_path)
+    assert proc.returncode == 2 and "checkpoint=null is not allowed" in proc.stderr
+    other = tmp_path / "other.pt"
+    torch.save({"fingerprint": {"format": "something-else"}}, other)
+    proc = run_cli("eval", f"checkpoint={other}", "device=cpu", f"hydra.run.dir={tmp_path / 'c'}", cwd=tmp_path)
+    assert proc.returncode == 2 and "format 'something-else'" in proc.stderr
+    proc = run_cli("eval", f"checkpoint={checkpoint}", "device=cpu", "eval.steps_per_skill=[0,10]",
+                   f"hydra.run.dir={tmp_path / 'd'}", cwd=tmp_path)
+    assert proc.returncode == 2 and "eval.steps_per_skill" in proc.stderr
