@@ -1,4 +1,5 @@
 # SASD: PPO on the discovery reward + lambda * E[Q_safe] (Eq. 10).
+name: sasd
 epsilon: 0.05           # bound on the probability of failure, in (0, 1)
 safety_enabled: true    # false: the SD baseline (no safety term, lambda fixed at 0)
 ppo:

@@ -9,6 +9,7 @@ from pathlib import Path
 COMMANDS = {
     "rollout": "run the env with random torques; print violation rates, safety rate and env steps/s",
     "train": "train SASD (or the SD baseline) skills: safe-skills train +experiment=sasd_eps005",
+    "hrl": "learn a task (orientation, position, pose) on frozen skills: task=orientation skills=PATH",
     "eval": "judge trained skills (safety per n and horizon, coverage, goal following, plots): checkpoint=PATH",
 }
 

@@ -65,6 +65,7 @@ class SASD(PPO):
         *,
         epsilon: float = 0.05,
         safety_enabled: bool = True,
+        skill_discovery: bool = True,
         discriminator: dict | None = None,
         safety_critic: dict | None = None,
         lagrange: dict | None = None,
@@ -101,6 +102,9 @@ class SASD(PPO):
                 raise ValueError(f"unknown key(s) algo.{name}.{', '.join(rest)}")
         self.multiplier = LagrangeMultiplier(epsilon, enabled=safety_enabled, **(lagrange or {}))
         self.safety_enabled = safety_enabled
+        # false: no discriminator and no intrinsic reward; PPO optimises the env's own (task) reward, still under
+        # the safety critic and multiplier. This is the SafeRL baseline of `safe-skills hrl algo=saferl`.
+        self.skill_discovery = skill_discovery
         self.symmetry = SafetyLagrangianTerm(self.safety_critic, self.multiplier, active=safety_enabled)
 
         T, N = storage.num_transitions_per_env, storage.num_envs
@@ -142,10 +146,14 @@ class SASD(PPO):
         """Discriminator, rewards and returns, safety critic, PPO with the Lagrangian term, lambda."""
         s = self.storage
         box, skill = s.observations["box_pose"], s.observations["skill"]
-        disc_loss = self._train_discriminator(box, self.next_box_pose, skill)  # line 10
+        if self.skill_discovery:
+            disc_loss = self._train_discriminator(box, self.next_box_pose, skill)  # line 10
         with torch.no_grad():
-            intrinsic = self.discriminator.reward(box, self.next_box_pose, skill)  # line 11, Eq. 8
-            s.rewards += intrinsic.unsqueeze(-1)
+            if self.skill_discovery:
+                intrinsic = self.discriminator.reward(box, self.next_box_pose, skill)  # line 11, Eq. 8
+                s.rewards += intrinsic.unsqueeze(-1)
+            else:
+                task_reward = s.rewards.mean().item()
             PPO.compute_returns(self, self._last_obs)
         safety_loss = self._train_safety_critic()  # line 12
         for p in self.safety_critic.parameters():
@@ -156,16 +164,19 @@ class SASD(PPO):
         for p in self.safety_critic.net.parameters():
             p.requires_grad_(True)
         loss_dict["safety_lagrangian"] = loss_dict.pop("symmetry")
-        loss_dict["discriminator"] = disc_loss
         loss_dict["safety_critic"] = safety_loss
         lam = self.multiplier.update(mean_q)  # line 14
         self.iteration_stats = {
             "SASD/lambda": lam,
             "SASD/mean_q_safe": mean_q,
             "SASD/epsilon": self.multiplier.epsilon,
-            "SASD/discovery_reward": intrinsic.mean().item(),
             "SASD/unsafe_state_fraction": self.unsafe.mean().item(),
         }
+        if self.skill_discovery:
+            loss_dict["discriminator"] = disc_loss
+            self.iteration_stats["SASD/discovery_reward"] = intrinsic.mean().item()
+        else:
+            self.iteration_stats["SASD/task_reward"] = task_reward
         return loss_dict
 
     def _train_discriminator(self, box: torch.Tensor, next_box: torch.Tensor, skill: torch.Tensor) -> float:

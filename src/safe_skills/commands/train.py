@@ -13,6 +13,8 @@ from safe_skills.config_utils import ConfigError, require
 def build_train_cfg(cfg: DictConfig) -> dict:
     """The rsl-rl-lib train config (runner, actor, critic, algorithm) from the Hydra config."""
     algo = OmegaConf.to_container(cfg.algo, resolve=True)
+    name = algo.pop("name", "sasd")
+    require(name == "sasd", "algo", name, "sasd for `safe-skills train` (hrl and saferl belong to `safe-skills hrl`)")
     eps = algo.get("epsilon")
     require(isinstance(eps, (int, float)) and 0.0 < eps < 1.0, "algo.epsilon", eps, "a probability in (0, 1)")
     train = cfg.train

@@ -54,15 +54,22 @@ class SASDRunner(OnPolicyRunner):
         if writer is not None:
             for key, value in stats.items():
                 writer.add_scalar(key, value, it)
-        steps = self.cfg["num_steps_per_env"] * self.env.num_envs
+        # env (control) steps: an HRL action lasts ``steps_per_skill`` control steps
+        steps = self.cfg["num_steps_per_env"] * self.env.num_envs * getattr(self.env, "steps_per_skill", 1)
         sps = steps / max(kwargs["collect_time"] + kwargs["learn_time"], 1e-9)
+        if writer is not None:
+            writer.add_scalar("Perf/env_steps", steps * (it + 1), it)
+            writer.add_scalar("Perf/env_steps_per_second", sps, it)
+        print(self._progress_line(it, steps, sps, stats), flush=True)
+
+    def _progress_line(self, it: int, steps: int, sps: float, stats: dict) -> str:
+        """The console line of one finished iteration."""
         safety = self._recent_env_log("Safety/safety_rate")
-        print(
+        return (
             f"[train] iteration {it + 1}/{self._total_iterations} | {steps * (it + 1):,} env steps | "
             f"{sps:,.0f} steps/s | discovery reward {stats.get('SASD/discovery_reward', float('nan')):.4f} | "
             f"safety rate {safety:.3f} | lambda {stats.get('SASD/lambda', 0.0):.3f} | "
-            f"Q_safe {stats.get('SASD/mean_q_safe', float('nan')):.3f}",
-            flush=True,
+            f"Q_safe {stats.get('SASD/mean_q_safe', float('nan')):.3f}"
         )
 
     def _recent_env_log(self, key: str) -> float:

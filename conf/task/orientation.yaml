@@ -1,0 +1,8 @@
+# Reorient the box to a target yaw; reward -theta(R, R_g) (geodesic angle), success within rotation_tolerance.
+name: orientation
+position_range: 0.15          # goal positions are drawn but unused by this reward
+yaw_range: 3.141592653589793  # goal yaw uniform in +-this (rad)
+position_tolerance: 0.05      # m (pose task)
+rotation_tolerance: 0.35      # rad (20 degrees)
+position_weight: 5.0          # pose task only
+rotation_weight: 1.0          # pose task only

@@ -1,0 +1,196 @@
+"""Downstream tasks and ``safe-skills hrl`` on the CPU: rewards, the hierarchical wrapper, frozen skills, runs."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+import torch
+
+from safe_skills.config_utils import ConfigError
+from safe_skills.evaluation.metrics import yaw_rotation
+from safe_skills.tasks.box_tasks import BoxTask, TaskCfg
+from test_cli import run_cli
+
+SHORT = ["env.num_envs=4", "env.episode_length=30", "device=cpu"]
+
+
+def _pose(position: torch.Tensor, rotation: torch.Tensor) -> torch.Tensor:
+    return torch.cat([position, rotation.reshape(-1, 9)], dim=-1)
+
+
+@pytest.mark.parametrize("name", ["orientation", "position", "pose"])
+def test_task_reward_is_zero_at_the_goal_and_negative_elsewhere(name):
+    task = BoxTask(TaskCfg(name=name), 3, "cpu")
+    goal_p = torch.tensor([[0.4, 0.0, -0.1], [0.5, 0.1, -0.1], [0.3, -0.1, -0.1]])
+    goal_r = yaw_rotation(torch.tensor([0.0, 1.0, -2.0]))
+    task.set_goals(goal_p, goal_r)
+    assert torch.allclose(task.reward(_pose(goal_p, goal_r)), torch.zeros(3), atol=1e-3)
+    assert task.success(_pose(goal_p, goal_r)).all()
+    moved = _pose(goal_p + torch.tensor([0.1, 0.0, 0.0]), goal_r @ yaw_rotation(torch.tensor([0.5, 0.5, 0.5])))
+    r = task.reward(moved)
+    expected = {"orientation": -0.5, "position": -0.1, "pose": -(5.0 * 0.1 + 0.5)}[name]
+    assert torch.allclose(r, torch.full((3,), expected), atol=1e-4)
+    assert not task.success(moved).any()
+
+
+def test_geodesic_angle_of_a_flipped_box_is_pi():
+    task = BoxTask(TaskCfg(name="orientation"), 1, "cpu")
+    task.set_goals(torch.zeros(1, 3), torch.eye(3).unsqueeze(0))
+    flipped = torch.diag(torch.tensor([1.0, -1.0, -1.0])).unsqueeze(0)
+    assert math.isclose(float(-task.reward(_pose(torch.zeros(1, 3), flipped))), math.pi, rel_tol=1e-5)
+
+
+def test_goals_are_resampled_only_where_masked():
+    task = BoxTask(TaskCfg(name="pose"), 4, "cpu", seed=3)
+    start = _pose(torch.tensor([[0.4, 0.0, -0.1]]).repeat(4, 1), torch.eye(3).repeat(4, 1, 1))
+    task.resample(start)
+    before_p, before_r = task.goal_position.clone(), task.goal_rotation.clone()
+    assert ((before_p[:, :2] - 0.4 * torch.tensor([1.0, 0.0])).abs() <= 0.15 + 1e-6).all()
+    assert torch.equal(before_p[:, 2], start[:, 2])  # the goal rests on the table like the box
+    task.resample(start, torch.tensor([False, True, False, False]))
+    assert torch.equal(task.goal_position[[0, 2, 3]], before_p[[0, 2, 3]])
+    assert not torch.equal(task.goal_position[1], before_p[1])
+    assert torch.equal(task.goal_rotation[[0, 2, 3]], before_r[[0, 2, 3]])
+    assert task.goal_obs.shape == (4, 12)
+
+
+def test_unknown_task_is_refused():
+    with pytest.raises(ConfigError, match="task='push' is not allowed"):
+        TaskCfg(name="push")
+
+
+@pytest.fixture(scope="module")
+def skills_checkpoint(tmp_path_factory) -> Path:
+    run_dir = tmp_path_factory.mktemp("hrltrain") / "run"
+    proc = run_cli("train", *SHORT, "skill.steps_per_skill=10", "train.num_steps_per_env=8", "train.max_iterations=1",
+                   f"hydra.run.dir={run_dir}", cwd=run_dir.parent)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return run_dir / "checkpoints" / "latest.pt"
+
+
+class _RecordingSkills(torch.nn.Module):
+    """Wraps FrozenSkills and records every skill it is asked to execute."""
+
+    def __init__(self, inner):
+        super().__init__()
+        self.inner, self.skill_dim, self.calls = inner, inner.skill_dim, []
+
+    def act(self, state, skill, stochastic=False):
+        self.calls.append(skill.clone())
+        return self.inner.act(state, skill, stochastic)
+
+
+def test_hierarchical_env_holds_z_for_n_steps_and_sums_rewards(skills_checkpoint):
+    from conftest import make_env
+    from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
+    from safe_skills.tasks.task_env import HierarchicalSkillEnv
+
+    env = make_env(num_envs=3)
+    skills = _RecordingSkills(FrozenSkills(read_skill_checkpoint(skills_checkpoint), "cpu"))
+    task = BoxTask(TaskCfg(name="position"), 3, "cpu")
+    hrl = HierarchicalSkillEnv(env, skills, task, steps_per_skill=7)
+    assert hrl.num_actions == 3 and hrl.max_episode_length == math.ceil(300 / 7)
+    # the reward of a high-level step is the sum of the 7 low-level task rewards (recomputed here)
+    rewards, original_step = [], env.step
+
+    def recording_step(actions):
+        out = original_step(actions)
+        rewards.append(task.reward(out[3]["next_box_pose"]))
+        return out
+
+    env.step = recording_step
+    action = torch.tensor([[2.0, 0.0, 0.0], [0.0, -3.0, 0.0], [1.0, 1.0, 1.0]])
+    obs, reward, dones, extras = hrl.step(action)
+    assert len(skills.calls) == 7 and len(rewards) == 7
+    z = action / action.norm(dim=-1, keepdim=True)
+    for held in skills.calls:
+        assert torch.allclose(held, z)  # the same unit-norm skill at every low-level step
+    assert torch.allclose(reward, torch.stack(rewards).sum(0), atol=1e-5)
+    assert obs["policy"].shape == (3, 46 + 3) and not dones.any()
+    assert "Task/success_rate" in extras["log"] and "Safety/safety_rate" in extras["log"]
+
+
+def test_hrl_training_leaves_the_skill_policy_unchanged(skills_checkpoint, tmp_path):
+    from hydra import compose, initialize_config_dir
+
+    from safe_skills.commands import hrl
+    from safe_skills.paths import config_dir
+
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose("hrl", overrides=[*SHORT, f"skills={skills_checkpoint}", "algo.num_steps_per_env=2"])
+    runner, env, skills = hrl.build(cfg, tmp_path / "run")
+    before = {k: v.clone() for k, v in skills.state_dict().items()}
+    runner.learn(2, init_at_random_ep_len=False)
+    after = skills.state_dict()
+    assert before.keys() == after.keys()
+    for key in before:
+        assert torch.equal(before[key], after[key]), key
+    assert not any(p.requires_grad for p in skills.parameters())
+    # while the task policy did change
+    assert runner.completed_iterations == 2
+
+
+@pytest.mark.parametrize("task", ["orientation", "position", "pose"])
+def test_two_iteration_hrl_run_of_each_task(skills_checkpoint, tmp_path, task):
+    out = tmp_path / "run"
+    proc = run_cli("hrl", f"task={task}", f"skills={skills_checkpoint}", *SHORT, "train.max_iterations=2",
+                   f"hydra.run.dir={out}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "[hrl] iteration 2/2" in proc.stdout
+    _check_events(out, ("Task/success_rate", "Task/mean_reward_per_step", "Safety/safety_rate"))
+    ckpt = torch.load(out / "checkpoints" / "latest.pt", weights_only=True)
+    assert ckpt["fingerprint"]["task"] == task and ckpt["iter"] == 2
+
+
+def test_saferl_two_iterations_and_resume(tmp_path):
+    out = tmp_path / "run"
+    common = ["hrl", "task=position", "algo=saferl", *SHORT, "algo.num_steps_per_env=16"]
+    proc = run_cli(*common, "train.max_iterations=2", f"hydra.run.dir={out}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "lambda" in proc.stdout and "SafeRL" in proc.stdout
+    _check_events(out, ("Task/success_rate", "Safety/safety_rate", "SASD/lambda", "SASD/task_reward"))
+    proc = run_cli(*common, "train.max_iterations=3", f"resume={out / 'checkpoints' / 'latest.pt'}",
+                   f"hydra.run.dir={tmp_path / 'resumed'}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "[hrl] iteration 3/3" in proc.stdout and "after 2 iterations" in proc.stdout
+
+
+def test_hrl_bad_input(skills_checkpoint, tmp_path):
+    proc = run_cli("hrl", "task=orientation", *SHORT, f"hydra.run.dir={tmp_path / 'a'}", cwd=tmp_path)
+    assert proc.returncode == 2 and "skills=null is not allowed" in proc.stderr
+    proc = run_cli("hrl", "task=push", f"skills={skills_checkpoint}", *SHORT, f"hydra.run.dir={tmp_path / 'b'}",
+                   cwd=tmp_path)
+    assert proc.returncode != 0 and "push" in proc.stderr and "orientation" in proc.stderr
+    # an HRL checkpoint is not a skills checkpoint
+    run_dir = tmp_path / "c"
+    proc = run_cli("hrl", "task=position", "algo=saferl", *SHORT, "algo.num_steps_per_env=4",
+                   "train.max_iterations=1", f"hydra.run.dir={run_dir}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    proc = run_cli("hrl", "task=position", f"skills={run_dir / 'checkpoints' / 'latest.pt'}", *SHORT,
+                   f"hydra.run.dir={tmp_path / 'd'}", cwd=tmp_path)
+    assert proc.returncode == 2 and "safe-skills/hrl-1" in proc.stderr
+    # resuming HRL on skills of another skill dimension is refused by the fingerprint
+    other = tmp_path / "other"
+    proc = run_cli("train", *SHORT, "skill.dim=5", "skill.steps_per_skill=10", "train.num_steps_per_env=8",
+                   "train.max_iterations=1", f"hydra.run.dir={other}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    hrl_run = tmp_path / "e"
+    proc = run_cli("hrl", "task=pose", f"skills={skills_checkpoint}", *SHORT, "algo.num_steps_per_env=1",
+                   "train.max_iterations=1", f"hydra.run.dir={hrl_run}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    proc = run_cli("hrl", "task=pose", f"skills={other / 'checkpoints' / 'latest.pt'}", *SHORT,
+                   "algo.num_steps_per_env=1", "train.max_iterations=2", f"resume={hrl_run / 'checkpoints' / 'latest.pt'}",
+                   f"hydra.run.dir={tmp_path / 'f'}", cwd=tmp_path)
+    assert proc.returncode == 2 and "skill_dim" in proc.stderr
+
+
+def _check_events(run_dir: Path, tags: tuple[str, ...]) -> None:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run_dir))
+    events.Reload()
+    found = set(events.Tags()["scalars"])
+    for tag in tags:
+        assert any(t == tag or t.endswith("/" + tag) for t in found), (tag, sorted(found))
