@@ -137,27 +137,114 @@ def measure(num_worlds: int, steps: int, substeps: int) -> dict:
     return result
 
 
+def measure_train(num_worlds: int, iterations: int, device: str = "cuda:0") -> dict:
+    """A full SASD iteration (rollout, discriminator, rewards, safety critic, PPO + Lagrangian, lambda) at
+    ``num_worlds``: env steps per second, the time split, host syncs in one rollout, and peak GPU memory."""
+    import tempfile
+    import warnings
+
+    import torch
+    from hydra import compose, initialize_config_dir
+
+    from safe_skills.commands.train import build_runner
+    from safe_skills.paths import config_dir
+
+    cuda = device.startswith("cuda")
+    base = _gpu_used_bytes() if cuda else 0
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=["+experiment=sasd_eps005", f"env.num_envs={num_worlds}",
+                                          f"device={device}", "train.save_interval=1000000"])
+    run_dir = Path(tempfile.mkdtemp(prefix="bench-train-"))
+    t0 = time.perf_counter()
+    runner = build_runner(cfg, run_dir)
+    result: dict = {"worlds": num_worlds, "mode": "train", "build_s": round(time.perf_counter() - t0, 1),
+                    "num_steps_per_env": int(cfg.train.num_steps_per_env)}
+    if cuda:
+        result["gpu"] = torch.cuda.get_device_name(0)
+    t0 = time.perf_counter()
+    runner.learn(1)  # compiles kernels, captures the env graph, warms the allocator
+    result["first_iteration_s"] = round(time.perf_counter() - t0, 1)
+
+    # host synchronisations in one rollout, exactly as the runner steps (torch's sync debug mode)
+    env, alg, steps = runner.env, runner.alg, int(cfg.train.num_steps_per_env)
+    obs = env.get_observations()
+    if cuda:
+        try:
+            torch.cuda.synchronize()
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                torch.cuda.set_sync_debug_mode("warn")
+                with torch.inference_mode():
+                    for _ in range(steps):
+                        actions = alg.act(obs)
+                        obs, rewards, dones, extras = env.step(actions)
+                        alg.process_env_step(obs, rewards, dones, extras)
+                        runner.logger.process_env_step(rewards, dones, extras, None)
+                torch.cuda.set_sync_debug_mode("default")
+            syncs = [str(w.message).splitlines()[0] for w in caught if "synchroniz" in str(w.message).lower()]
+            result["host_syncs_per_rollout"] = len(syncs)
+            result["host_sync_examples"] = sorted(set(syncs))[:5]
+        except Exception as err:  # the count is a diagnostic: keep the throughput measurement
+            result["host_syncs_error"] = repr(err)
+        alg.storage.clear()
+    runner.iteration_times.clear()
+    alg.phase_seconds = {}
+    t0 = time.perf_counter()
+    runner.learn(iterations)
+    wall = time.perf_counter() - t0
+    collect = sum(c for c, _ in runner.iteration_times)
+    learn = sum(u for _, u in runner.iteration_times)
+    steps_done = iterations * steps * num_worlds
+    result.update({
+        "iterations_timed": iterations, "train_sps": steps_done / wall,
+        "rollout_sps": steps_done / collect if collect > 0 else float("nan"),
+        "seconds_per_iteration": wall / iterations,
+        "split_seconds_per_iteration": {"rollout": collect / iterations,
+                                        **{k: v / iterations for k, v in alg.phase_seconds.items()},
+                                        "other_update": (learn - sum(alg.phase_seconds.values())) / iterations},
+    })
+    if cuda:
+        result["peak_gpu_mem_gib"] = round(torch.cuda.max_memory_allocated() / 2**30, 2)
+        result["gpu_mem_used_gib"] = round((_gpu_used_bytes() - base) / 2**30, 2)
+    return result
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--worlds", type=int, nargs="+", default=[1024, 4096, 16384])
     parser.add_argument("--steps", type=int, default=200, help="timed control steps per measurement")
     parser.add_argument("--substeps", type=int, default=2, help="physics substeps per control step")
     parser.add_argument("--out", type=Path, default=None, help="append one JSON line per world count here")
+    parser.add_argument("--train-iterations", type=int, default=0,
+                        help="also time this many full SASD training iterations per world count (0: skip)")
+    parser.add_argument("--device", default="cuda:0", help="device of the training measurement (cpu for a dry run)")
+    parser.add_argument("--timeout", type=float, default=None, help="seconds allowed per measurement subprocess")
     parser.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--one-train", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
         print("RESULT " + json.dumps(measure(args.worlds[0], args.steps, args.substeps)), flush=True)
         return
+    if args.one_train:
+        print("RESULT " + json.dumps(measure_train(args.worlds[0], args.train_iterations, args.device)), flush=True)
+        return
+    jobs = [(n, "--one") for n in args.worlds if args.steps > 0]
+    jobs += [(n, "--one-train") for n in args.worlds if args.train_iterations > 0]
     rows = []
-    for n in args.worlds:
-        print(f"[benchmark] {n} worlds ...", flush=True)
-        cmd = [sys.executable, __file__, "--one", "--worlds", str(n), "--steps", str(args.steps),
-               "--substeps", str(args.substeps)]
+    for n, mode in jobs:
+        print(f"[benchmark] {n} worlds {'env' if mode == '--one' else 'training'} ...", flush=True)
+        cmd = [sys.executable, __file__, mode, "--worlds", str(n), "--steps", str(args.steps),
+               "--substeps", str(args.substeps), "--train-iterations", str(args.train_iterations),
+               "--device", args.device]
         env = dict(os.environ, PYTHONPATH=str(ROOT / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
-        proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=args.timeout)
+        except subprocess.TimeoutExpired as err:
+            proc = subprocess.CompletedProcess(cmd, -9, err.stdout or "", f"timed out after {args.timeout} s")
+            proc.stdout = proc.stdout if isinstance(proc.stdout, str) else proc.stdout.decode(errors="replace")
         line = next((ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")), None)
         if proc.returncode != 0 or line is None:
-            row = {"worlds": n, "error": (proc.stderr or proc.stdout)[-3000:]}
+            row = {"worlds": n, "mode": mode.strip("-"), "error": (proc.stderr or proc.stdout)[-3000:]}
         else:
             row = json.loads(line[len("RESULT "):])
         row["date"] = time.strftime("%Y-%m-%d")
@@ -169,12 +256,26 @@ def main() -> None:
     print("\n| worlds | raw mujoco-warp | Newton solver | env step (zero) | env step (random) | env/raw | peak GPU mem |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
+        if r.get("mode") == "train":
+            continue
         if "error" in r:
             print(f"| {r['worlds']} | error | | | | | |")
             continue
         print(f"| {r['worlds']} | {r['raw_mjw_sps']:,.0f} | {r['solver_sps']:,.0f} | {r['env_zero_sps']:,.0f} | "
               f"{r['env_random_sps']:,.0f} | {r['env_zero_over_raw']:.2f} | {r['peak_gpu_mem_gib']} GiB |")
 
+    train_rows = [r for r in rows if r.get("mode") in ("train", "one-train")]
+    if train_rows:
+        print("\n| worlds | SASD training env steps/s | rollout env steps/s | s/iteration | host syncs/rollout | peak GPU mem |")
+        print("|---|---|---|---|---|---|")
+        for r in train_rows:
+            if "error" in r:
+                print(f"| {r['worlds']} | error | | | | |")
+                continue
+            print(f"| {r['worlds']} | {r['train_sps']:,.0f} | {r['rollout_sps']:,.0f} | {r['seconds_per_iteration']:.3f} | "
+                  f"{r.get('host_syncs_per_rollout', '-')} | {r.get('peak_gpu_mem_gib', '-')} GiB |")
+
 
 if __name__ == "__main__":
     main()
+

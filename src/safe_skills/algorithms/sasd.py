@@ -13,12 +13,14 @@ Plugged into rsl-rl-lib's OnPolicyRunner with ``algorithm.class_name = "safe_ski
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import torch
 from tensordict import TensorDict
 
 from rsl_rl.algorithms import PPO
+from rsl_rl.utils.utils import reduce_gradients_in_buckets
 from safe_skills.algorithms.lagrange import LagrangeMultiplier
 from safe_skills.models.discriminator import SkillDiscriminator
 from safe_skills.models.safety_critic import SafetyCritic
@@ -117,6 +119,7 @@ class SASD(PPO):
         self._unsafe_now = torch.zeros(N, device=dev)
         self._last_obs: TensorDict | None = None
         self.iteration_stats: dict[str, float] = {}
+        self.phase_seconds: dict[str, float] | None = None  # set to {} to time update()'s phases (syncs the device)
 
     # ------------------------------------------------------------------------------------------
     # rollout
@@ -146,8 +149,10 @@ class SASD(PPO):
         """Discriminator, rewards and returns, safety critic, PPO with the Lagrangian term, lambda."""
         s = self.storage
         box, skill = s.observations["box_pose"], s.observations["skill"]
+        self._phase(None)
         if self.skill_discovery:
             disc_loss = self._train_discriminator(box, self.next_box_pose, skill)  # line 10
+            self._phase("discriminator")
         with torch.no_grad():
             if self.skill_discovery:
                 intrinsic = self.discriminator.reward(box, self.next_box_pose, skill)  # line 11, Eq. 8
@@ -155,16 +160,20 @@ class SASD(PPO):
             else:
                 task_reward = s.rewards.mean().item()
             PPO.compute_returns(self, self._last_obs)
+        self._phase("rewards_and_returns")
         safety_loss = self._train_safety_critic()  # line 12
+        self._phase("safety_critic")
         for p in self.safety_critic.parameters():
             p.requires_grad_(False)  # Q_safe is a fixed function of the action in the actor's loss
         with torch.no_grad():
             mean_q = self.safety_critic(s.observations["state"], s.actions).mean().item()
         loss_dict = super().update()  # line 13 (clears the storage)
+        self._phase("ppo_with_lagrangian")
         for p in self.safety_critic.net.parameters():
             p.requires_grad_(True)
         loss_dict["safety_lagrangian"] = loss_dict.pop("symmetry")
         loss_dict["safety_critic"] = safety_loss
+        mean_q = self._mean_over_ranks(mean_q)  # every rank takes the same dual step
         lam = self.multiplier.update(mean_q)  # line 14
         self.iteration_stats = {
             "SASD/lambda": lam,
@@ -186,6 +195,7 @@ class SASD(PPO):
             loss = self.discriminator.loss(*(d[idx] for d in data))
             self.disc_optimizer.zero_grad()
             loss.backward()
+            self._average_gradients(self.discriminator.parameters())
             self.disc_optimizer.step()
             total, count = total + loss.item(), count + 1
         return total / max(count, 1)
@@ -217,10 +227,47 @@ class SASD(PPO):
             loss = (self.safety_critic(st, act) - target).pow(2).mean()  # Eq. 4
             self.safety_optimizer.zero_grad()
             loss.backward()
+            self._average_gradients(self.safety_critic.net.parameters())
             self.safety_optimizer.step()
             self.safety_critic.update_target(self.safety_tau)
             total, count = total + loss.item(), count + 1
         return total / max(count, 1)
+
+    def _phase(self, name: str | None) -> None:
+        """Profiling: add the seconds since the last call to ``phase_seconds[name]`` (no-op unless enabled)."""
+        if self.phase_seconds is None:
+            return
+        if str(self.device).startswith("cuda"):
+            torch.cuda.synchronize(self.device)
+        now = time.perf_counter()
+        if name is not None:
+            self.phase_seconds[name] = self.phase_seconds.get(name, 0.0) + now - self._phase_t0
+        self._phase_t0 = now
+
+    # ------------------------------------------------------------------------------------------
+    # several processes (torchrun): rsl-rl-lib syncs actor, critic, normalisers and the learning rate;
+    # these keep the discriminator, the safety critic and lambda identical on every rank.
+
+    def broadcast_parameters(self) -> None:
+        """Rank 0's actor, critic, discriminator, safety critic (and target) and lambda to every rank."""
+        super().broadcast_parameters()
+        for model in (self.discriminator, self.safety_critic):
+            for tensor in model.state_dict().values():
+                torch.distributed.broadcast(tensor, src=0)
+        value = torch.tensor([self.multiplier.value], dtype=torch.float64, device=self.device)
+        torch.distributed.broadcast(value, src=0)
+        self.multiplier.value = float(value.item())
+
+    def _average_gradients(self, params) -> None:
+        if self.is_multi_gpu:
+            reduce_gradients_in_buckets(params, self.gpu_world_size, self.grad_reduce_bucket_mb)
+
+    def _mean_over_ranks(self, value: float) -> float:
+        if not self.is_multi_gpu:
+            return value
+        t = torch.tensor([value], dtype=torch.float64, device=self.device)
+        torch.distributed.all_reduce(t, op=torch.distributed.ReduceOp.SUM)
+        return float(t.item()) / self.gpu_world_size
 
     def _mini_batches(self, n: int, num_mini_batches: int, epochs: int):
         size = max(1, n // num_mini_batches)

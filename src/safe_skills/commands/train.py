@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -70,28 +71,46 @@ def fingerprint(cfg: DictConfig, env, train_cfg: dict) -> dict:
     }
 
 
-def run(cfg: DictConfig, run_dir: Path) -> None:
-    """Build env, skill sampler and runner; resume if asked; train to ``train.max_iterations``."""
+def distributed_rank() -> tuple[int, int, int]:
+    """(rank, local rank, world size) from torchrun's environment; (0, 0, 1) in a single process."""
+    return int(os.getenv("RANK", "0")), int(os.getenv("LOCAL_RANK", "0")), int(os.getenv("WORLD_SIZE", "1"))
+
+
+def build_runner(cfg: DictConfig, run_dir: Path):
+    """Env, skill sampler and runner of ``cfg``. Under torchrun each rank simulates its own worlds (seed + rank)
+    on its own GPU (``cuda:LOCAL_RANK``); rank 0 logs and writes checkpoints."""
     from safe_skills.envs.skill_env import SkillConditionedEnv
     from safe_skills.runners import SASDRunner
     from safe_skills.skills import SkillSampler
 
-    seed_everything(cfg.seed)
+    rank, local_rank, world_size = distributed_rank()
     device = resolve_device(cfg.device)
+    if world_size > 1 and device.startswith("cuda"):
+        device = f"cuda:{local_rank}"
+    seed = int(cfg.seed) + rank
+    seed_everything(seed)
     train_cfg = build_train_cfg(cfg)
-    base_env = make_env(cfg, device)
+    env_cfg = OmegaConf.merge(cfg, {"seed": seed})
+    base_env = make_env(env_cfg, device)
     sampler = SkillSampler(base_env.num_envs, cfg.skill.dim, cfg.skill.steps_per_skill,
-                           base_env.max_episode_length, device, seed=int(cfg.seed))
+                           base_env.max_episode_length, device, seed=seed)
     env = SkillConditionedEnv(base_env, sampler)
     mode = "SASD (epsilon = %g)" % cfg.algo.epsilon if cfg.algo.safety_enabled else "SD (no safety term)"
-    print(f"[train] {mode} on {base_env.num_envs} worlds, device {device}, run directory {run_dir}", flush=True)
+    where = f" (rank {rank} of {world_size})" if world_size > 1 else ""
+    print(f"[train] {mode} on {base_env.num_envs} worlds, device {device}{where}, run directory {run_dir}", flush=True)
     runner = SASDRunner(env, train_cfg, run_dir, device, fingerprint(cfg, env, train_cfg), skill_sampler=sampler,
                         run_config=OmegaConf.to_container(cfg, resolve=True))
+    return runner
+
+
+def run(cfg: DictConfig, run_dir: Path) -> None:
+    """Build env, skill sampler and runner; resume if asked; train to ``train.max_iterations``."""
+    runner = build_runner(cfg, run_dir)
     if cfg.resume:
         runner.load(str(cfg.resume))
         print(f"[train] resumed from {cfg.resume} after {runner.completed_iterations} iterations "
               f"(lambda = {runner.alg.multiplier.value:.4f})", flush=True)
-    max_iterations = cfg.train.max_iterations or default_max_iterations(device)
+    max_iterations = cfg.train.max_iterations or default_max_iterations(runner.device)
     remaining = max_iterations - runner.completed_iterations
     if remaining <= 0:
         raise ConfigError(

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
+
+import torch
 
 from rsl_rl.runners import OnPolicyRunner
 from safe_skills.runners.checkpoints import check_fingerprint, load_checkpoint, save_checkpoint
@@ -30,6 +33,10 @@ class SASDRunner(OnPolicyRunner):
         super().__init__(env, train_cfg, log_dir=str(self.run_dir), device=device)
         self._rsl_log = self.logger.log
         self.logger.log = self._log_iteration  # type: ignore[method-assign]
+        self.logger.process_env_step = self._process_env_step  # type: ignore[method-assign]
+        self.iteration_times: list[tuple[float, float]] = []  # (collect, learn) seconds per iteration
+        dev = torch.device(device)
+        self._finished = torch.zeros(3, device=dev)  # sum of returns, sum of lengths, episodes: this iteration
 
     # ------------------------------------------------------------------------------------------
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = True) -> None:
@@ -40,15 +47,63 @@ class SASDRunner(OnPolicyRunner):
         try:
             super().learn(num_learning_iterations, init_at_random_ep_len=init_at_random_ep_len)
         except KeyboardInterrupt:
-            path = self.save_named("interrupted.pt")
-            print(f"\n[train] interrupted: saved {path} after {self.completed_iterations} iterations", flush=True)
+            if self.is_main_rank:
+                path = self.save_named("interrupted.pt")
+                print(f"\n[train] interrupted: saved {path} after {self.completed_iterations} iterations", flush=True)
             raise
 
+    def _configure_multi_gpu(self) -> None:
+        """rsl-rl-lib's multi-GPU set-up (NCCL, one GPU per rank); on the CPU, the same through gloo."""
+        world_size = int(os.getenv("WORLD_SIZE", "1"))
+        if world_size <= 1 or str(self.device).startswith("cuda"):
+            super()._configure_multi_gpu()
+            return
+        self.gpu_world_size, self.is_distributed = world_size, True
+        self.gpu_local_rank = int(os.getenv("LOCAL_RANK", "0"))
+        self.gpu_global_rank = int(os.getenv("RANK", "0"))
+        self.cfg["multi_gpu"] = {"global_rank": self.gpu_global_rank, "local_rank": self.gpu_local_rank,
+                                 "world_size": world_size}
+        if not torch.distributed.is_initialized():
+            torch.distributed.init_process_group(backend="gloo", rank=self.gpu_global_rank, world_size=world_size)
+
+    @property
+    def is_main_rank(self) -> bool:
+        """True on the process that logs and writes checkpoints (rank 0, or the only one)."""
+        return getattr(self, "gpu_global_rank", 0) == 0
+
+    def _process_env_step(self, rewards, dones, extras, intrinsic_rewards=None) -> None:
+        """rsl-rl-lib's per-step episode bookkeeping without host synchronisation.
+
+        The library's logger reads finished episodes back to the host every step; here they are summed on
+        the device and handed to its reward/length buffers once per iteration, as one mean each.
+        """
+        lg = self.logger
+        if lg.writer is None:
+            return
+        if "log" in extras:
+            lg.ep_extras.append(extras["log"])
+        lg.cur_reward_sum += rewards
+        lg.cur_episode_length += 1
+        done = dones > 0
+        self._finished[0] += (lg.cur_reward_sum * done).sum()
+        self._finished[1] += (lg.cur_episode_length * done).sum()
+        self._finished[2] += done.sum()
+        lg.cur_reward_sum.masked_fill_(done, 0.0)
+        lg.cur_episode_length.masked_fill_(done, 0.0)
+
     def _log_iteration(self, **kwargs) -> None:
-        kwargs["print_minimal"] = True
-        self._rsl_log(**kwargs)
         it = kwargs["it"]
         self.completed_iterations = it + 1
+        self.iteration_times.append((kwargs["collect_time"], kwargs["learn_time"]))
+        if not self.is_main_rank:
+            return
+        returns, lengths, count = self._finished.tolist()
+        if count > 0:
+            self.logger.rewbuffer.append(returns / count)
+            self.logger.lenbuffer.append(lengths / count)
+        self._finished.zero_()
+        kwargs["print_minimal"] = True
+        self._rsl_log(**kwargs)
         stats = dict(getattr(self.alg, "iteration_stats", {}))
         writer = self.logger.writer
         if writer is not None:
@@ -80,8 +135,9 @@ class SASDRunner(OnPolicyRunner):
 
     # ------------------------------------------------------------------------------------------
     def save(self, path: str, infos: dict | None = None) -> None:
-        """Called by the learning loop with ``<log_dir>/model_<it>.pt``: write it under checkpoints/."""
-        self.save_named(Path(path).name, infos)
+        """Called by the learning loop with ``<log_dir>/model_<it>.pt``: write it under checkpoints/ (rank 0)."""
+        if self.is_main_rank:
+            self.save_named(Path(path).name, infos)
 
     def save_named(self, name: str, infos: dict | None = None) -> Path:
         """Write ``checkpoints/<name>`` and ``checkpoints/latest.pt`` atomically; returns the path."""
