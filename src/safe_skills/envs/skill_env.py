@@ -5,10 +5,11 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict
 
+from safe_skills.envs.wrapper import VecEnvWrapper
 from safe_skills.skills.skill_sampler import SkillSampler
 
 
-class SkillConditionedEnv:
+class SkillConditionedEnv(VecEnvWrapper):
     """Wraps an :class:`~safe_skills.envs.AmbidexBoxEnv` and appends the skill to the policy input.
 
     Observation groups: ``policy`` = [state, z] (for the actor and the value function), ``state`` (the
@@ -18,31 +19,12 @@ class SkillConditionedEnv:
     """
 
     def __init__(self, env, skill_sampler: SkillSampler) -> None:
-        self.env = env
+        super().__init__(env)
         self.skill_sampler = skill_sampler
-        self.num_envs = env.num_envs
-        self.num_actions = env.num_actions
-        self.max_episode_length = env.max_episode_length
-        self.device = env.device
-        self.cfg = getattr(env, "cfg", {})
         state_dim = env.get_observations()["policy"].shape[-1]
         self.state_dim = state_dim
         self._policy_obs = torch.zeros(env.num_envs, state_dim + skill_sampler.skill_dim, device=env.device)
         self._obs = self._compose(env.get_observations())
-
-    @property
-    def episode_length_buf(self) -> torch.Tensor:
-        """The wrapped env's episode step counters."""
-        return self.env.episode_length_buf
-
-    @episode_length_buf.setter
-    def episode_length_buf(self, value: torch.Tensor) -> None:
-        self.env.episode_length_buf = value
-
-    @property
-    def unwrapped(self):
-        """The innermost env."""
-        return self.env.unwrapped
 
     def _compose(self, env_obs: TensorDict) -> TensorDict:
         state = env_obs["policy"]

@@ -13,6 +13,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict
 
+from safe_skills.envs.wrapper import VecEnvWrapper
 from safe_skills.skills.skill_policy import FrozenSkills
 from safe_skills.tasks.box_tasks import BoxTask
 
@@ -56,7 +57,7 @@ class _EpisodeOutcomes:
                 "Task/mean_reward_per_step": mean(self.mean_reward)}
 
 
-class TaskConditionedEnv:
+class TaskConditionedEnv(VecEnvWrapper):
     """The box scene with a task: reward = minus the distance to the episode's goal, each control step.
 
     Observation groups: ``policy`` = [state, goal], ``state``, ``box_pose`` and ``skill`` (= the goal: the
@@ -64,30 +65,13 @@ class TaskConditionedEnv:
     """
 
     def __init__(self, env, task: BoxTask, reward_scale: float = 1.0) -> None:
-        self.env, self.task = env, task
+        super().__init__(env)
+        self.task = task
         self.reward_scale = float(reward_scale)
-        self.num_envs, self.num_actions = env.num_envs, env.num_actions
-        self.max_episode_length = env.max_episode_length
-        self.device = env.device
-        self.cfg = getattr(env, "cfg", {})
         self.state_dim = env.get_observations()["policy"].shape[-1]
         self.outcomes = _EpisodeOutcomes(self.num_envs, torch.device(self.device))
         self.task.resample(env.get_observations()["box_pose"])
         self._obs = self._compose(env.get_observations())
-
-    @property
-    def episode_length_buf(self) -> torch.Tensor:
-        """The wrapped env's episode step counters."""
-        return self.env.episode_length_buf
-
-    @episode_length_buf.setter
-    def episode_length_buf(self, value: torch.Tensor) -> None:
-        self.env.episode_length_buf = value
-
-    @property
-    def unwrapped(self):
-        """The innermost env."""
-        return self.env.unwrapped
 
     def _compose(self, env_obs: TensorDict) -> TensorDict:
         state, goal = env_obs["policy"], self.task.goal_obs

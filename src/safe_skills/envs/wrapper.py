@@ -1,0 +1,32 @@
+"""The part every VecEnv wrapper of the box scene shares: sizes, device and the episode counters."""
+
+from __future__ import annotations
+
+import torch
+
+
+class VecEnvWrapper:
+    """Forwards ``num_envs``, ``num_actions``, ``max_episode_length``, ``device``, ``cfg`` and the episode
+    step counters to the wrapped env; ``unwrapped`` is the innermost :class:`AmbidexBoxEnv`."""
+
+    def __init__(self, env) -> None:
+        self.env = env
+        self.num_envs = env.num_envs
+        self.num_actions = env.num_actions
+        self.max_episode_length = env.max_episode_length
+        self.device = env.device
+        self.cfg = getattr(env, "cfg", {})
+
+    @property
+    def episode_length_buf(self) -> torch.Tensor:
+        """The wrapped env's episode step counters."""
+        return self.env.episode_length_buf
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        self.env.episode_length_buf = value
+
+    @property
+    def unwrapped(self):
+        """The innermost env."""
+        return self.env.unwrapped
