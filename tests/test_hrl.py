@@ -139,7 +139,7 @@ def test_two_iteration_hrl_run_of_each_task(skills_checkpoint, tmp_path, task):
                    f"hydra.run.dir={out}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "[hrl] iteration 2/2" in proc.stdout
-    _check_events(out, ("Task/success_rate", "Task/mean_reward_per_step", "Safety/safety_rate"))
+    _check_events(out, ("Task/success_rate", "Task/mean_reward_per_step", "Task/step_reward", "Safety/safety_rate"))
     ckpt = torch.load(out / "checkpoints" / "latest.pt", weights_only=True)
     assert ckpt["fingerprint"]["task"] == task and ckpt["iter"] == 2
 
@@ -150,7 +150,7 @@ def test_saferl_two_iterations_and_resume(tmp_path):
     proc = run_cli(*common, "train.max_iterations=2", f"hydra.run.dir={out}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "lambda" in proc.stdout and "SafeRL" in proc.stdout
-    _check_events(out, ("Task/success_rate", "Safety/safety_rate", "SASD/lambda", "SASD/task_reward"))
+    _check_events(out, ("Task/success_rate", "Task/step_reward", "Safety/safety_rate", "SASD/lambda", "SASD/task_reward"))
     proc = run_cli(*common, "train.max_iterations=3", f"resume={out / 'checkpoints' / 'latest.pt'}",
                    f"hydra.run.dir={tmp_path / 'resumed'}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]

@@ -4,8 +4,10 @@
 ``HierarchicalSkillEnv`` one action = a skill z held for n control steps of the frozen pi(a|s,z); the task
                          policy omega(z|s,g) sees [state, goal] and gets the sum of the n task rewards.
 
-Both draw a fresh goal whenever a world resets and log per finished episode, on the device, the success
-rate and final errors next to the env's safety statistics (``extras["log"]``).
+Both draw a fresh goal whenever a world resets and log, on the device, next to the env's safety statistics
+(``extras["log"]``): per finished episode the success rate, final errors and mean reward per control step
+(NaN until an episode has finished), and every step ``Task/step_reward``, the mean task reward per control
+step of that step (for HRL, of the skill just executed).
 """
 
 from __future__ import annotations
@@ -98,7 +100,7 @@ class TaskConditionedEnv(VecEnvWrapper):
         self.outcomes.accumulate(reward)
         self.outcomes.end(done, self.task, extras["next_box_pose"])
         self.task.resample(env_obs["box_pose"], done)
-        extras["log"] = {**extras.get("log", {}), **self.outcomes.log()}
+        extras["log"] = {**extras.get("log", {}), **self.outcomes.log(), "Task/step_reward": reward.mean()}
         self._obs = self._compose(env_obs)
         return self._obs, reward * self.reward_scale, dones, extras
 
@@ -183,5 +185,6 @@ class HierarchicalSkillEnv:
         self.episode_length_buf += 1
         self.episode_length_buf.masked_fill_(ended, 0)
         self._obs = self._compose(env_obs)
-        out_extras = {"time_outs": timed_out, "log": {**extras.get("log", {}), **self.outcomes.log()}}
+        log = {**extras.get("log", {}), **self.outcomes.log(), "Task/step_reward": total.mean() / self.steps_per_skill}
+        out_extras = {"time_outs": timed_out, "log": log}
         return self._obs, total * self.reward_scale, ended, out_extras
