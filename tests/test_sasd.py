@@ -159,3 +159,29 @@ def test_skill_sampler_unit_norm_switch_every_n_and_fresh_draw_at_reset():
 def test_skill_sampler_rejects_n_outside_1_to_T(n):
     with pytest.raises(ConfigError, match="skill.steps_per_skill"):
         SkillSampler(num_envs=2, skill_dim=3, steps_per_skill=n, horizon=300, device="cpu")
+
+
+def test_storage_keeps_the_observation_that_chose_the_action(tmp_path):
+    """rsl-rl-lib stores act()'s observation after env.step: the env must not overwrite it in place."""
+    from hydra import compose, initialize_config_dir
+
+    from safe_skills.commands.train import build_runner
+    from safe_skills.paths import config_dir
+
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=["+experiment=sasd_eps005", "env.num_envs=4", "device=cpu",
+                                          "train.num_steps_per_env=4", "skill.steps_per_skill=1"])
+    runner = build_runner(cfg, tmp_path / "run")
+    env, alg = runner.env, runner.alg
+    obs = env.get_observations()
+    with torch.inference_mode():
+        for t in range(3):  # the runner's rollout loop
+            before = {k: obs[k].clone() for k in ("policy", "state", "box_pose", "skill")}
+            actions = alg.act(obs)
+            obs, rewards, dones, extras = env.step(actions)
+            alg.process_env_step(obs, rewards, dones, extras)
+            for key, value in before.items():
+                assert torch.equal(alg.storage.observations[key][t], value), (t, key)
+            # the skill changes every step here (n = 1), and s_{t+1} differs from s_t
+            assert not torch.equal(alg.storage.observations["skill"][t], obs["skill"])
+            assert not torch.equal(alg.storage.observations["box_pose"][t], alg.next_box_pose[t])

@@ -47,9 +47,10 @@ def env_configs(cfg: DictConfig) -> tuple[EnvCfg, SimCfg, SafetyCfg]:
     )
 
 
-def make_env(cfg: DictConfig, device: str):
-    """Build the :class:`~safe_skills.envs.AmbidexBoxEnv` described by ``cfg`` on ``device``."""
+def make_env(cfg: DictConfig, device: str, seed: int | None = None):
+    """Build the :class:`~safe_skills.envs.AmbidexBoxEnv` described by ``cfg`` on ``device`` (seed: ``cfg.seed``
+    unless given)."""
     from safe_skills.envs.ambidex_box_env import AmbidexBoxEnv
 
     env_cfg, sim_cfg, safety_cfg = env_configs(cfg)
-    return AmbidexBoxEnv(env_cfg, sim_cfg, safety_cfg, device=device, seed=int(cfg.seed))
+    return AmbidexBoxEnv(env_cfg, sim_cfg, safety_cfg, device=device, seed=int(cfg.seed if seed is None else seed))

@@ -16,6 +16,7 @@ from safe_skills.config_utils import ConfigError, require
 from safe_skills.evaluation import metrics, plots
 from safe_skills.evaluation.rollouts import run_skill_rollouts
 from safe_skills.skills.skill_policy import FrozenSkills, SkillCheckpoint, read_skill_checkpoint
+from safe_skills.tasks.box_tasks import BoxTask, TaskCfg
 
 
 def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
@@ -67,8 +68,7 @@ def _build_env(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, horizon: int
     run_cfg = OmegaConf.create(ckpt.run_config)
     run_cfg.env.num_envs = cfg.env.num_envs
     run_cfg.env.episode_length = horizon + 1
-    run_cfg.seed = int(cfg.seed)
-    return make_env(run_cfg, device)
+    return make_env(run_cfg, device, seed=int(cfg.seed))
 
 
 def evaluate_checkpoint(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, out: Path) -> dict:
@@ -114,7 +114,7 @@ def evaluate_checkpoint(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, out
     result["safety_rate_per_n"] = {str(n): per_n[n] for n in ns}
     result["constraint_violation_rate_per_n"] = {str(n): per_n_constraints[n] for n in ns}
     result["safety_rate_over_horizon"] = {str(n): [float(v) for v in curves[n]] for n in ns}
-    result["safety_rate_at_horizon"] = {str(n): {str(h): float(curves[n][h - 1]) for h in _checkpoints(t_train, horizon)}
+    result["safety_rate_at_horizon"] = {str(n): {str(h): float(curves[n][h - 1]) for h in _summary_horizons(t_train, horizon)}
                                         for n in ns}
     result["constraint_time_course"] = {name: [float(v) for v in time_course[:, k]] for k, name in enumerate(names)}
     result["faults_per_n"] = {str(n): faults[n] for n in ns}
@@ -167,7 +167,7 @@ def evaluate_checkpoint(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, out
     return result
 
 
-def _checkpoints(t_train: int, horizon: int) -> list[int]:
+def _summary_horizons(t_train: int, horizon: int) -> list[int]:
     """Horizons reported in the summary: multiples of T_train / 2 up to the longest horizon."""
     step = max(1, t_train // 2)
     return sorted(set(list(range(step, horizon + 1, step)) + [t_train, horizon]))
@@ -175,16 +175,14 @@ def _checkpoints(t_train: int, horizon: int) -> list[int]:
 
 def _goal_following(env, skills: FrozenSkills, cfg: DictConfig, t_train: int, n_train: int) -> dict:
     g = cfg.eval.goal
-    dev = torch.device(env.device)
-    gen = torch.Generator(device=dev).manual_seed(int(cfg.seed) + 4242)
     start = env.reset()["box_pose"].clone()
     n = env.num_envs
-    offset = (torch.rand(n, 2, generator=gen, device=dev) * 2 - 1) * float(g.position_range)
-    goal_pos = start[:, :3].clone()
-    goal_pos[:, :2] += offset
-    yaw = (torch.rand(n, generator=gen, device=dev) * 2 - 1) * float(g.yaw_range)
-    goal_rot = metrics.yaw_rotation(yaw)
-    goal = torch.cat([goal_pos, goal_rot.reshape(n, 9)], dim=-1)
+    # goals as the pose task draws them (x, y around the start, yaw), scored by its errors
+    task = BoxTask(TaskCfg(name="pose", position_range=float(g.position_range), yaw_range=float(g.yaw_range),
+                           position_tolerance=float(g.position_tolerance),
+                           rotation_tolerance=float(g.rotation_tolerance)), n, env.device, seed=int(cfg.seed))
+    task.resample(start)
+    goal = task.goal_obs.clone()  # [p_g, R_g]: a 12-value box pose
 
     def choose(box_pose: torch.Tensor, state: torch.Tensor, switch: torch.Tensor) -> torch.Tensor:
         return skills.goal_skill(box_pose, goal)
@@ -192,10 +190,9 @@ def _goal_following(env, skills: FrozenSkills, cfg: DictConfig, t_train: int, n_
     replan = int(g.replan_every or n_train)
     rec = run_skill_rollouts(env, skills, replan, t_train, seed=int(cfg.seed) + 99, stochastic=bool(cfg.eval.stochastic),
                              record_box=True, choose_skill=choose)
-    final_pos, final_rot = rec.box_positions[-1], rec.box_rotations[-1]
-    pos_err = (final_pos - goal_pos).norm(dim=-1)
-    rot_err = metrics.rotation_angle(final_rot, goal_rot)
-    start_err = (start[:, :3] - goal_pos).norm(dim=-1)
+    final = torch.cat([rec.box_positions[-1], rec.box_rotations[-1].reshape(n, 9)], dim=-1)
+    pos_err, rot_err = task.errors(final)
+    start_err, _ = task.errors(start)
     pos_ok = pos_err < float(g.position_tolerance)
     return {
         "num_goals": n, "replan_every": replan, "horizon": t_train,

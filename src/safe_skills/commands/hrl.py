@@ -75,7 +75,6 @@ def build(cfg: DictConfig, run_dir: Path):
         env = HierarchicalSkillEnv(base_env, skills, task, n, reward_scale=float(algo.pop("reward_scale")),
                                    stochastic_skills=bool(algo.pop("stochastic_skills")))
         algorithm = {"class_name": "PPO", **ppo}
-        obs_groups = {"actor": ["policy"], "critic": ["policy"]}
         identity = {"skills_fingerprint": dict(fp), "steps_per_skill": n}
     else:
         eps = algo.get("epsilon")
@@ -84,10 +83,10 @@ def build(cfg: DictConfig, run_dir: Path):
         env = TaskConditionedEnv(base_env, task, reward_scale=scale)
         algorithm = {"class_name": "safe_skills.algorithms.sasd:SASD", "safety_enabled": True,
                      "skill_discovery": False, **ppo, **algo}
-        obs_groups = {"actor": ["policy"], "critic": ["policy"]}
         identity = {"state_dim": int(env.state_dim)}
     train_cfg = {
-        "num_steps_per_env": num_steps, "save_interval": int(cfg.train.save_interval), "obs_groups": obs_groups,
+        "num_steps_per_env": num_steps, "save_interval": int(cfg.train.save_interval),
+        "obs_groups": {"actor": ["policy"], "critic": ["policy"]},
         "logger": "tensorboard", "check_for_nan": False,
         "actor": _mlp_cfg(policy, True), "critic": _mlp_cfg(value, False), "algorithm": algorithm,
     }

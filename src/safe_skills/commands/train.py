@@ -90,8 +90,7 @@ def build_runner(cfg: DictConfig, run_dir: Path):
     seed = int(cfg.seed) + rank
     seed_everything(seed)
     train_cfg = build_train_cfg(cfg)
-    env_cfg = OmegaConf.merge(cfg, {"seed": seed})
-    base_env = make_env(env_cfg, device)
+    base_env = make_env(cfg, device, seed=seed)
     sampler = SkillSampler(base_env.num_envs, cfg.skill.dim, cfg.skill.steps_per_skill,
                            base_env.max_episode_length, device, seed=seed)
     env = SkillConditionedEnv(base_env, sampler)

@@ -263,8 +263,8 @@ class AmbidexBoxEnv:
         return self
 
     def get_observations(self) -> TensorDict:
-        """The current observations (no simulation step)."""
-        return self._observations
+        """A copy of the current observations (no simulation step); the env's own buffers change in place."""
+        return self._observations.clone()
 
     def _share_stream_with_torch(self) -> None:
         """Put Warp and torch on one capturable stream, so their work is ordered without host syncs.
@@ -296,7 +296,7 @@ class AmbidexBoxEnv:
             self.safety.discard_episodes(self._reset_world_mask_t[: self.num_envs])
             self._reset_masked_worlds()
             self._observe()
-        return self._observations
+        return self._observations.clone()
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         """Apply joint torques ``actions`` in [-1, 1]^14 (scaled by effort limits) for one control step."""
@@ -320,7 +320,9 @@ class AmbidexBoxEnv:
             "next_box_pose": self._next_box_pose_t,
             "log": self._log_metrics(),
         }
-        return self._observations, self._rewards_t, self._done_t, extras
+        # A copy: rsl-rl-lib keeps the observation passed to act() and stores it only after the next step,
+        # which overwrites these buffers in place (and the CUDA graph writes into fixed addresses).
+        return self._observations.clone(), self._rewards_t, self._done_t, extras
 
     # ------------------------------------------------------------------------------------------
     # the step, as a sequence of device launches (capturable)

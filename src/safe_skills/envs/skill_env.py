@@ -21,25 +21,11 @@ class SkillConditionedEnv(VecEnvWrapper):
     def __init__(self, env, skill_sampler: SkillSampler) -> None:
         super().__init__(env)
         self.skill_sampler = skill_sampler
-        state_dim = env.get_observations()["policy"].shape[-1]
-        self.state_dim = state_dim
-        self._policy_obs = torch.zeros(env.num_envs, state_dim + skill_sampler.skill_dim, device=env.device)
+        self.state_dim = env.get_observations()["policy"].shape[-1]
         self._obs = self._compose(env.get_observations())
 
     def _compose(self, env_obs: TensorDict) -> TensorDict:
-        state = env_obs["policy"]
-        self._policy_obs[:, : self.state_dim] = state
-        self._policy_obs[:, self.state_dim :] = self.skill_sampler.skills
-        return TensorDict(
-            {
-                "policy": self._policy_obs,
-                "state": state,
-                "box_pose": env_obs["box_pose"],
-                "skill": self.skill_sampler.skills,
-            },
-            batch_size=[self.num_envs],
-            device=self.device,
-        )
+        return self._conditioned_obs(env_obs, self.skill_sampler.skills)
 
     def get_observations(self) -> TensorDict:
         """The current observations, conditioned on the current skills."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import torch
+from tensordict import TensorDict
 
 
 class VecEnvWrapper:
@@ -16,6 +17,17 @@ class VecEnvWrapper:
         self.max_episode_length = env.max_episode_length
         self.device = env.device
         self.cfg = getattr(env, "cfg", {})
+
+    def _conditioned_obs(self, env_obs: TensorDict, condition: torch.Tensor) -> TensorDict:
+        """Groups ``policy`` = [state, condition], ``state``, ``box_pose`` and ``skill`` = the condition (a skill
+        z, or a task's goal). Fresh tensors: rsl-rl-lib stores the observation given to act() only after the
+        next step, and the skill sampler and the task update their buffers in place."""
+        state = env_obs["policy"]
+        return TensorDict(
+            {"policy": torch.cat([state, condition], dim=-1), "state": state, "box_pose": env_obs["box_pose"],
+             "skill": condition.clone()},
+            batch_size=[self.num_envs], device=self.device,
+        )
 
     @property
     def episode_length_buf(self) -> torch.Tensor:

@@ -76,10 +76,7 @@ class TaskConditionedEnv(VecEnvWrapper):
         self._obs = self._compose(env.get_observations())
 
     def _compose(self, env_obs: TensorDict) -> TensorDict:
-        state, goal = env_obs["policy"], self.task.goal_obs
-        return TensorDict({"policy": torch.cat([state, goal], dim=-1), "state": state,
-                           "box_pose": env_obs["box_pose"], "skill": goal.clone()},
-                          batch_size=[self.num_envs], device=self.device)
+        return self._conditioned_obs(env_obs, self.task.goal_obs)
 
     def get_observations(self) -> TensorDict:
         """The current observations with the current goals."""
