@@ -185,3 +185,59 @@ def test_storage_keeps_the_observation_that_chose_the_action(tmp_path):
             # the skill changes every step here (n = 1), and s_{t+1} differs from s_t
             assert not torch.equal(alg.storage.observations["skill"][t], obs["skill"])
             assert not torch.equal(alg.storage.observations["box_pose"][t], alg.next_box_pose[t])
+
+
+def test_logit_actor_term_keeps_a_gradient_where_q_safe_saturates():
+    """With Q_safe ~ 1 everywhere, Eq. 10's term gives the actor almost no gradient; the logit term does."""
+    from rsl_rl.models import MLPModel
+
+    torch.manual_seed(0)
+    obs = TensorDict({"policy": torch.randn(64, 6), "state": torch.randn(64, 4)}, batch_size=[64])
+    actor = MLPModel(obs, {"actor": ["policy"]}, "actor", 2, hidden_dims=[32], activation="elu",
+                     distribution_cfg={"class_name": "GaussianDistribution", "init_std": 0.3})
+    critic = SafetyCritic(4, 2, hidden_dims=[])
+    with torch.no_grad():  # u = 8 + a_0: Q_safe = tanh(u) > 0.9999 for every action in [-1, 1]
+        critic.net[0].weight.copy_(torch.tensor([[0.0, 0.0, 0.0, 0.0, 1.0, 0.0]]))
+        critic.net[0].bias.fill_(8.0)
+    for p in critic.parameters():
+        p.requires_grad_(False)
+    batch = type("Batch", (), {"observations": obs})()
+    norms = {}
+    for actor_term in ("q", "logit"):
+        term = SafetyLagrangianTerm(critic, LagrangeMultiplier(epsilon=0.05, init=1.0), True, actor_term)
+        actor.zero_grad()
+        torch.manual_seed(1)
+        actor(obs, stochastic_output=True)
+        term.compute_loss(actor, batch, 64).backward()
+        norms[actor_term] = sum(p.grad.abs().sum().item() for p in actor.parameters() if p.grad is not None)
+    assert norms["logit"] > 1e3 * norms["q"] > 0.0
+    with pytest.raises(ValueError, match="actor_term"):
+        SafetyLagrangianTerm(critic, LagrangeMultiplier(epsilon=0.05), True, "tanh")
+
+
+
+def test_bound_loss_pulls_a_policy_mean_back_inside_the_action_range_even_without_safety():
+    from rsl_rl.models import MLPModel
+
+    torch.manual_seed(0)
+    obs = TensorDict({"policy": torch.randn(64, 6), "state": torch.randn(64, 4)}, batch_size=[64])
+    actor = MLPModel(obs, {"actor": ["policy"]}, "actor", 2, hidden_dims=[32], activation="elu",
+                     distribution_cfg={"class_name": "GaussianDistribution", "init_std": 0.3})
+    with torch.no_grad():
+        actor.mlp[-1].bias.copy_(torch.tensor([3.0, -0.2]))  # first action's mean far beyond the bound
+    critic = SafetyCritic(4, 2, hidden_dims=[8])
+    term = SafetyLagrangianTerm(critic, LagrangeMultiplier(epsilon=0.05, enabled=False), False, "logit", bound_coef=1.0)
+    batch = type("Batch", (), {"observations": obs})()
+    optimizer = torch.optim.SGD(actor.parameters(), lr=0.05)
+    for _ in range(200):
+        actor(obs, stochastic_output=True)
+        loss = term.compute_loss(actor, batch, 64)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    assert term.pop_bound_loss() > 0.0 and term.pop_bound_loss() == 0.0  # averaged, then reset
+    with torch.no_grad():
+        actor(obs, stochastic_output=True)
+        assert actor.output_mean.abs().max().item() < 1.1
+    with pytest.raises(ValueError, match="action_bound_coef"):
+        SafetyLagrangianTerm(critic, LagrangeMultiplier(epsilon=0.05), True, "logit", bound_coef=-1.0)

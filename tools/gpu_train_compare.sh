@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # SASD (epsilon 0.05) against SD on one GPU: same seed, same world count, run side by side for the same
 # wall-clock budget (SIGINT at the end saves a checkpoint), so a run split over several device calls can go on.
+# The runs are named in COMPARE_RUNS (default "sasd sd sasd_q"; sasd_q is SASD with Eq. 10's literal tanh term,
+# algo.safety_critic.actor_term=q, against the default logit term).
 #
 #   bash tools/gpu_train_compare.sh start   RUNS_DIR SECONDS NUM_ENVS [OVERRIDES...]  # launch both (detached)
 #   bash tools/gpu_train_compare.sh resume  RUNS_DIR SECONDS NUM_ENVS   # continue both from latest.pt
@@ -12,39 +14,41 @@
 # <run>_final.pt: the last checkpoint without optimiser states (small enough to come back from a device call).
 set -uo pipefail
 mode=${1:?start|resume|wait|collect}; runs=${2:?runs directory}
-declare -A experiment=([sasd]=sasd_eps005 [sd]=sd)
+declare -A experiment=([sasd]=sasd_eps005 [sd]=sd [sasd_q]=sasd_eps005)
+declare -A extra=([sasd]="" [sd]="" [sasd_q]="algo.safety_critic.actor_term=q")
+names=${COMPARE_RUNS:-sasd sd sasd_q}
 
 launch() {  # launch NAME SECONDS NUM_ENVS [extra overrides...]
   local name=$1 secs=$2 n=$3; shift 3
   mkdir -p "$runs/$name"
   setsid nohup timeout -s INT "$secs" python -m safe_skills train +experiment="${experiment[$name]}" \
     env.num_envs="$n" device=cuda seed=0 train.max_iterations=1000000 train.save_interval=100 \
-    hydra.run.dir="$runs/$name" "$@" >> "$runs/$name.log" 2>&1 < /dev/null &
+    hydra.run.dir="$runs/$name" ${extra[$name]} "$@" >> "$runs/$name.log" 2>&1 < /dev/null &
   echo $! > "$runs/$name.pid"
   echo "[compare] $name started (pid $(cat "$runs/$name.pid"), ${secs} s, $n worlds)"
 }
 
 case "$mode" in
   start)
-    for name in sasd sd; do launch "$name" "${3:?seconds}" "${4:?num_envs}" "${@:5}"; done ;;
+    for name in $names; do launch "$name" "${3:?seconds}" "${4:?num_envs}" "${@:5}"; done ;;
   resume)
-    for name in sasd sd; do
+    for name in $names; do
       launch "$name" "${3:?seconds}" "${4:?num_envs}" resume="$runs/$name/checkpoints/latest.pt" "${@:5}"
     done ;;
   wait)
     limit=${3:-600}; t0=$(date +%s)
     while :; do
       alive=0
-      for name in sasd sd; do kill -0 "$(cat "$runs/$name.pid")" 2>/dev/null && alive=1; done
+      for name in $names; do kill -0 "$(cat "$runs/$name.pid")" 2>/dev/null && alive=1; done
       [ $alive = 0 ] && break
       [ $(( $(date +%s) - t0 )) -ge "$limit" ] && { echo "[compare] still running after ${limit} s"; break; }
       sleep 5
     done
-    for name in sasd sd; do echo "== $name"; grep '^\[train\] iteration' "$runs/$name.log" | tail -n 2; done ;;
+    for name in $names; do echo "== $name"; grep '^\[train\] iteration' "$runs/$name.log" | tail -n 2; done ;;
   collect)
     out=${3:?out directory}; mkdir -p "$out"
     tar czf "$out/runs.tgz" --exclude=checkpoints --exclude=.git -C "$runs" .
-    for name in sasd sd; do
+    for name in $names; do
       python - "$runs/$name/checkpoints/latest.pt" "$out/${name}_final.pt" <<'PY'
 import sys, torch
 payload = torch.load(sys.argv[1], map_location="cpu", weights_only=True)

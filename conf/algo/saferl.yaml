@@ -11,6 +11,7 @@ policy:                 # as the skill policy: 4 x 256
 value:
   hidden_dims: [512, 512, 512, 512]
   activation: elu
+action_bound_coef: 1.0  # penalty on the policy mean beyond the action bound [-1, 1]: coef * E[sum_i max(|mu_i| - 1, 0)^2]
 ppo:
   num_learning_epochs: 5
   num_mini_batches: 4
@@ -30,6 +31,7 @@ safety_critic:
   num_epochs: 2
   num_mini_batches: 4
   target_tau: 0.02
+  actor_term: logit     # what the actor minimises: logit (pre-tanh u, Q = tanh u; no vanishing gradient at Q -> 1) or q (Eq. 10 literally)
 lagrange:
   init: 0.0
   lr: 0.05

@@ -2,6 +2,7 @@
 name: sasd
 epsilon: 0.05           # bound on the probability of failure, in (0, 1)
 safety_enabled: true    # false: the SD baseline (no safety term, lambda fixed at 0)
+action_bound_coef: 1.0  # penalty on the policy mean beyond the action bound [-1, 1]: coef * E[sum_i max(|mu_i| - 1, 0)^2]
 ppo:
   num_learning_epochs: 5
   num_mini_batches: 4
@@ -27,6 +28,7 @@ safety_critic:          # Q_safe(s, a), 4 x 512, tanh output
   num_epochs: 2
   num_mini_batches: 4
   target_tau: 0.02      # Polyak rate of the delayed target network, per gradient step
+  actor_term: logit     # what the actor minimises: logit (pre-tanh u, Q = tanh u; no vanishing gradient at Q -> 1) or q (Eq. 10 literally)
 lagrange:
   init: 0.0
   lr: 0.05              # projected gradient step on (E[Q_safe] - epsilon)

@@ -33,27 +33,67 @@ class SafetyLagrangianTerm:
     extension (``augment_batch``, ``compute_loss``, ``use_mirror_loss``, ``mirror_loss_coeff``). This class
     implements that interface, so the term is optimised jointly with the clipped surrogate, in the same
     mini-batches and optimiser steps, without re-implementing PPO.update.
+
+    ``actor_term`` picks what the actor minimises: ``"q"`` is Eq. 10 as written, lambda * E[tanh(u(s, a~))];
+    ``"logit"`` is lambda * E[u(s, a~)], the pre-tanh value. Both push every action the same way (tanh is
+    increasing), but where the critic has learnt that nearly everything fails (Q_safe -> 1, as for a random
+    torque policy) the gradient of "q" is scaled by 1 - Q^2 ~ 0 and the actor learns nothing from it.
+
+    ``bound_coef`` adds bound_coef * E[sum_i max(|mu_i| - 1, 0)^2]: the env clamps actions to [-1, 1], so
+    nothing else stops PPO's Gaussian mean from drifting beyond the bound, where the clamped action (and so
+    Q_safe) no longer depends on it. It applies with the safety term off too (the SD baseline).
     """
 
     use_mirror_loss = True
     mirror_loss_coeff = 1.0
+    ACTOR_TERMS = ("q", "logit")
 
-    def __init__(self, safety_critic: SafetyCritic, multiplier: LagrangeMultiplier, active: bool) -> None:
+    def __init__(
+        self,
+        safety_critic: SafetyCritic,
+        multiplier: LagrangeMultiplier,
+        active: bool,
+        actor_term: str = "q",
+        bound_coef: float = 0.0,
+    ) -> None:
+        if actor_term not in self.ACTOR_TERMS:
+            raise ValueError(f"algo.safety_critic.actor_term must be one of {self.ACTOR_TERMS}, got {actor_term!r}")
+        if not bound_coef >= 0.0:
+            raise ValueError(f"algo.action_bound_coef must be >= 0, got {bound_coef!r}")
         self.safety_critic = safety_critic
         self.multiplier = multiplier
         self.active = active
+        self.actor_term = actor_term
+        self.bound_coef = float(bound_coef)
+        self.bound_loss_sum: torch.Tensor | None = None  # summed over mini-batches, read once per update
+        self.bound_loss_count = 0
 
     def augment_batch(self, batch: Any, original_batch_size: int) -> None:
         """No augmentation (part of the auxiliary-loss interface)."""
 
     def compute_loss(self, actor: torch.nn.Module, batch: Any, original_batch_size: int) -> torch.Tensor:
-        """lambda * mean Q_safe(s, mu + sigma xi): its gradient reaches the actor through mu and sigma."""
-        if not self.active or self.multiplier.value == 0.0:
-            return torch.zeros((), device=actor.output_mean.device)
+        """lambda * mean Q_safe(s, mu + sigma xi) (or its logit), plus the bound loss on mu.
+
+        The safety term's gradient reaches the actor through mu and sigma (a reparameterised sample)."""
         mean, std = actor.output_mean[:original_batch_size], actor.output_std[:original_batch_size]
-        action = mean + std * torch.randn_like(mean)
-        state = batch.observations["state"][:original_batch_size]
-        return self.multiplier.value * self.safety_critic(state, action).mean()
+        loss = torch.zeros((), device=mean.device)
+        if self.bound_coef > 0.0:
+            bound = (mean.abs() - 1.0).clamp(min=0.0).pow(2).sum(dim=-1).mean()
+            self.bound_loss_sum = bound.detach() if self.bound_loss_sum is None else self.bound_loss_sum + bound.detach()
+            self.bound_loss_count += 1
+            loss = loss + self.bound_coef * bound
+        if self.active and self.multiplier.value > 0.0:
+            action = mean + std * torch.randn_like(mean)
+            state = batch.observations["state"][:original_batch_size]
+            critic = self.safety_critic.logit if self.actor_term == "logit" else self.safety_critic
+            loss = loss + self.multiplier.value * critic(state, action).mean()
+        return loss
+
+    def pop_bound_loss(self) -> float:
+        """Mean bound loss over the mini-batches since the last call (0 when off)."""
+        value = 0.0 if self.bound_loss_sum is None else self.bound_loss_sum.item() / self.bound_loss_count
+        self.bound_loss_sum, self.bound_loss_count = None, 0
+        return value
 
 
 class SASD(PPO):
@@ -71,6 +111,7 @@ class SASD(PPO):
         discriminator: dict | None = None,
         safety_critic: dict | None = None,
         lagrange: dict | None = None,
+        action_bound_coef: float = 0.0,
         **ppo_kwargs: Any,
     ) -> None:
         if ppo_kwargs.get("symmetry_cfg"):
@@ -98,6 +139,7 @@ class SASD(PPO):
         self.safety_epochs = sc_cfg.pop("num_epochs", 2)
         self.safety_mini_batches = sc_cfg.pop("num_mini_batches", 4)
         self.safety_tau = sc_cfg.pop("target_tau", 0.02)
+        actor_term = sc_cfg.pop("actor_term", "q")
         self.safety_optimizer = torch.optim.Adam(self.safety_critic.net.parameters(), lr=sc_cfg.pop("learning_rate", 3e-4))
         for name, rest in (("discriminator", disc_cfg), ("safety_critic", sc_cfg)):
             if rest:
@@ -107,7 +149,9 @@ class SASD(PPO):
         # false: no discriminator and no intrinsic reward; PPO optimises the env's own (task) reward, still under
         # the safety critic and multiplier. This is the SafeRL baseline of `safe-skills hrl algo=saferl`.
         self.skill_discovery = skill_discovery
-        self.symmetry = SafetyLagrangianTerm(self.safety_critic, self.multiplier, active=safety_enabled)
+        self.symmetry = SafetyLagrangianTerm(
+            self.safety_critic, self.multiplier, safety_enabled, actor_term, bound_coef=action_bound_coef
+        )
 
         T, N = storage.num_transitions_per_env, storage.num_envs
         dev = self.device
@@ -180,6 +224,7 @@ class SASD(PPO):
             "SASD/mean_q_safe": mean_q,
             "SASD/epsilon": self.multiplier.epsilon,
             "SASD/unsafe_state_fraction": self.unsafe.mean().item(),
+            "SASD/action_bound_loss": self.symmetry.pop_bound_loss(),
         }
         if self.skill_discovery:
             loss_dict["discriminator"] = disc_loss

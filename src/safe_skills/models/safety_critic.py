@@ -26,7 +26,15 @@ class SafetyCritic(nn.Module):
 
     def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Q_safe(s, a), shape (...,); actions are clamped to the env's range [-1, 1] first."""
-        return torch.tanh(self.net(torch.cat([state, action.clamp(-1.0, 1.0)], dim=-1))).squeeze(-1)
+        return torch.tanh(self.logit(state, action))
+
+    def logit(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """The pre-tanh value u(s, a), Q_safe = tanh(u): it rises with Q_safe but its gradient does not vanish at 1.
+
+        Actions are clamped to [-1, 1], as the env applies them, so beyond the bound the gradient in a is zero;
+        the actor's bound loss (``SafetyLagrangianTerm.bound_coef``) keeps the policy mean inside.
+        """
+        return self.net(torch.cat([state, action.clamp(-1.0, 1.0)], dim=-1)).squeeze(-1)
 
     @torch.no_grad()
     def target_value(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
