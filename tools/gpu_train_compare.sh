@@ -4,9 +4,9 @@
 # The runs are named in COMPARE_RUNS (default "sasd sd sasd_q"; sasd_q is SASD with Eq. 10's literal tanh term,
 # algo.safety_critic.actor_term=q, against the default logit term).
 #
-#   bash tools/gpu_train_compare.sh start   RUNS_DIR SECONDS NUM_ENVS [OVERRIDES...]  # launch both (detached)
-#   bash tools/gpu_train_compare.sh resume  RUNS_DIR SECONDS NUM_ENVS   # continue both from latest.pt
-#   bash tools/gpu_train_compare.sh wait    RUNS_DIR [MAX_SECONDS]      # until both runs have exited
+#   bash tools/gpu_train_compare.sh start   RUNS_DIR SECONDS NUM_ENVS [OVERRIDES...]  # launch every run (detached)
+#   bash tools/gpu_train_compare.sh resume  RUNS_DIR SECONDS NUM_ENVS   # continue every run from latest.pt
+#   bash tools/gpu_train_compare.sh wait    RUNS_DIR [MAX_SECONDS]      # until every run has exited
 #   bash tools/gpu_train_compare.sh collect RUNS_DIR OUT_DIR            # events/configs/logs + slim checkpoints
 #
 # Runs are detached (setsid) so they outlive the device call that started them; the checkpoints they leave

@@ -4,8 +4,8 @@
     python tools/plot_training_curves.py --run SASD=runs/train/a --run SD=runs/train/b \
         --tag SASD/discovery_reward --tag Safety/safety_rate --out docs/img/sasd_vs_sd.png
 
-Each ``--tag`` gets one panel; the x axis is ``Perf/env_steps`` when the run logged it, else iteration x
-(num_steps_per_env x num_envs) read from the run's config. A tag missing from a run is skipped for it.
+Each ``--tag`` gets one panel; the x axis is ``Perf/env_steps`` when the run logged it, else the iteration.
+A tag missing from a run is skipped for it.
 Also prints, per run and tag, the mean over the last 10% of iterations (``--summary`` writes them as JSON).
 """
 

@@ -198,7 +198,7 @@ def _goal_following(env, skills: FrozenSkills, cfg: DictConfig, t_train: int, n_
         "num_goals": n, "replan_every": replan, "horizon": t_train,
         "position_tolerance": float(g.position_tolerance), "rotation_tolerance": float(g.rotation_tolerance),
         "position_success_rate": float(pos_ok.float().mean()),
-        "pose_success_rate": float((pos_ok & (rot_err < float(g.rotation_tolerance))).float().mean()),
+        "pose_success_rate": float(task.success(final).float().mean()),
         "mean_final_position_error_m": float(pos_err.mean()),
         "mean_start_position_error_m": float(start_err.mean()),
         "mean_final_rotation_error_rad": float(rot_err.mean()),
