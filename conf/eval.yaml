@@ -13,7 +13,7 @@ env:
   num_envs: null      # parallel episodes per measurement (null: 4096 on CUDA, 16 on the CPU)
 
 eval:
-  steps_per_skill: [10, 25, 50, 100, 150, 300]  # n values for the safety rate at T_train (Fig. 5)
+  steps_per_skill: [3, 6, 12, 25, 38, 75]  # n values (policy steps) for the safety rate at T_train (Fig. 5: the paper's 10..300 at 100 Hz)
   horizon_factor: 3   # safety over time up to horizon_factor x T_train (Fig. 6)
   stochastic: false   # false: each skill acts with the mean of pi(a|s,z); true: samples from it
   coverage:

@@ -1,4 +1,4 @@
-# safe-skills rollout: the env with uniformly random torques; prints violation rates, safety rate, steps/s.
+# safe-skills rollout: the env under the untrained policy's action noise; prints violation rates, safety rate, steps/s.
 defaults:
   - env: ambidex_box
   - sim: default
@@ -9,8 +9,10 @@ device: auto          # auto (cuda when a GPU is visible, else cpu), cpu, cuda o
 seed: 0
 
 rollout:
-  steps: 300          # control steps (at 100 Hz); one episode per world at the default horizon
-  action_scale: 1.0   # actions are uniform in [-action_scale, action_scale]^14 (1 = full effort limits)
+  steps: 300          # policy steps (25 Hz by default: 4 episodes of T = 75 per world)
+  noise: beta         # beta: the untrained skill policy's own noise (std below, mean 0 = home); gaussian; uniform; zero
+  std: 0.25           # std of beta / gaussian noise (the skill policy's policy.init_std)
+  action_scale: 1.0   # uniform: actions in [-action_scale, action_scale]^14
 
 hydra:
   run:

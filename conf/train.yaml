@@ -1,10 +1,10 @@
 # safe-skills train: SASD (Algorithm 1) or the SD baseline on the AMBIDEX box scene.
 defaults:
-  - env: ambidex_box
+  - _self_            # first: the groups below may override these defaults
   - sim: default
   - safety: default
   - algo: sasd
-  - _self_
+  - env: ambidex_box  # last: an env (e.g. env=pointmass) may set its own skill, train, network and algo sizes
 
 device: auto          # auto (cuda when a GPU is visible, else cpu with 16 worlds), cpu, cuda, cuda:N
 seed: 0
@@ -12,7 +12,7 @@ resume: null          # path of a checkpoint (.pt) to continue from
 
 skill:
   dim: 3              # dimension of z on the unit hypersphere
-  steps_per_skill: 100  # n: a skill is held for n control steps, then redrawn (n_train = 100)
+  steps_per_skill: 25   # n: a skill is held for n policy steps (1 s at 25 Hz; the paper's n_train = 100 at 100 Hz)
 
 train:
   max_iterations: null  # total PPO iterations (resume continues up to it); null: 1000 on CUDA, 20 on the CPU
@@ -22,7 +22,8 @@ train:
 policy:               # pi(a|s,z): 4 x 256 (paper IV-D)
   hidden_dims: [256, 256, 256, 256]
   activation: elu
-  init_std: 0.5
+  distribution: beta  # beta: bounded to [-1, 1] by construction; gaussian: N(mu, sigma), clamped by the env
+  init_std: 0.25      # the initial policy's action std (state-independent, mean 0 = the home pose)
 value:                # value function: 4 x 512
   hidden_dims: [512, 512, 512, 512]
   activation: elu

@@ -22,7 +22,7 @@ def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
 def test_rollout_prints_rates_and_writes_json(tmp_path):
     out = tmp_path / "run"
     proc = run_cli(
-        "rollout", "env.num_envs=8", "rollout.steps=300", "device=cpu", "seed=1", f"hydra.run.dir={out}", cwd=tmp_path
+        "rollout", "env.num_envs=8", "rollout.steps=75", "env.decimation=2", "device=cpu", "seed=1", f"hydra.run.dir={out}", cwd=tmp_path
     )
     assert proc.returncode == 0, proc.stderr
     for name in ("joint_position", "joint_velocity", "contact_force", "hand_speed", "workspace", "safety rate"):

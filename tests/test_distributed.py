@@ -9,7 +9,7 @@ from pathlib import Path
 import torch
 import torch.multiprocessing as mp
 
-OVERRIDES = ["+experiment=sasd_eps005", "env.num_envs=8", "device=cpu", "train.num_steps_per_env=8",
+OVERRIDES = ["+experiment=sasd_eps005", "env.num_envs=8", "env.decimation=2", "device=cpu", "train.num_steps_per_env=8",
              "env.episode_length=30", "skill.steps_per_skill=10"]
 
 

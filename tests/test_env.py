@@ -36,7 +36,7 @@ def test_observation_groups_shapes_and_ranges():
     # box on the table near its home position, rotation a proper rotation matrix (yaw only)
     pos = policy[:, :3]
     assert torch.allclose(pos[:, 2], torch.full((3,), 0.80), atol=2e-3)
-    assert ((pos[:, 0] - 0.42).abs() <= 0.04 + 1e-5).all() and (pos[:, 1].abs() <= 0.04 + 1e-5).all()
+    assert ((pos[:, 0] - 0.42).abs() <= 0.04 + 1e-5).all() and (pos[:, 1].abs() <= 0.01 + 1e-5).all()
     R = policy[:, 3:12].reshape(3, 3, 3)
     assert torch.allclose(R @ R.transpose(1, 2), torch.eye(3).expand(3, 3, 3), atol=1e-5)
     assert torch.allclose(torch.linalg.det(R), torch.ones(3), atol=1e-5)
@@ -48,25 +48,24 @@ def test_observation_groups_shapes_and_ranges():
 
 def test_rollout_stays_finite_and_reports_metrics():
     env = make_env(num_envs=4, seed=3)
-    history, extras = random_rollout(env, 320)
+    history, extras = random_rollout(env, 80)
     assert torch.isfinite(history).all()
     assert set(extras) >= {"time_outs", "log", "unsafe", "constraint_mask"}
     log = extras["log"]
-    # every world finished its first episode at step 300: the rates are defined and in [0, 1]
+    # every world finished its first episode at step T = 75: the rates are defined and in [0, 1]
     assert 0.0 <= float(log["Safety/safety_rate"]) <= 1.0
     for name in ("joint_position", "joint_velocity", "contact_force", "hand_speed", "workspace"):
         assert 0.0 <= float(log[f"Safety/violation_rate/{name}"]) <= 1.0
     summary = env.safety.totals_summary()
     assert summary["episodes"] == 4.0
-    # full random torques are unsafe (the paper's motivation)
+    # uniformly random full-range actions are unsafe (the paper's motivation)
     assert summary["safety_rate"] < 0.5
 
 
 def test_time_out_at_the_horizon_and_auto_reset():
     env = make_env(num_envs=2)
-    env.cfg.episode_length  # default T = 300
-    assert env.max_episode_length == 300
-    env.episode_length_buf = torch.tensor([297, 0])  # rsl-rl-lib assigns random start lengths like this
+    assert env.max_episode_length == 75  # default T: 3 s at 25 Hz
+    env.episode_length_buf = torch.tensor([72, 0])  # rsl-rl-lib assigns random start lengths like this
     zeros = torch.zeros(2, 14)
     with torch.inference_mode():
         for step in range(3):
@@ -134,7 +133,7 @@ def test_non_finite_actions_are_zeroed_and_counted():
 
 
 def test_torques_are_clamped_to_effort_limits():
-    env = make_env(num_envs=1)
+    env = make_env(num_envs=1, action="torque")
     with torch.inference_mode():
         env.step(torch.full((1, 14), 5.0))
     tau = env._joint_f.numpy()[0, env.layout.robot_qd_start : env.layout.robot_qd_start + 14]
@@ -145,8 +144,10 @@ def test_torques_are_clamped_to_effort_limits():
 def test_bad_env_config_is_rejected():
     with pytest.raises(ConfigError, match="env.num_envs"):
         EnvCfg(num_envs=-4)
-    with pytest.raises(ConfigError, match="sim.substeps"):
-        SimCfg(substeps=0)
+    with pytest.raises(ConfigError, match="sim.physics_hz"):
+        SimCfg(physics_hz=0.0)
+    with pytest.raises(ConfigError, match="env.decimation"):
+        EnvCfg(decimation=0)
     from safe_skills.envs.ambidex_box_env import AmbidexBoxEnv
 
     with pytest.raises(FileNotFoundError, match="no_such.urdf"):

@@ -12,7 +12,7 @@ import torch
 from safe_skills.evaluation import metrics
 from test_cli import run_cli
 
-SHORT = ["env.num_envs=8", "env.episode_length=30", "skill.steps_per_skill=10", "device=cpu",
+SHORT = ["env.num_envs=8", "env.decimation=2", "env.episode_length=30", "skill.steps_per_skill=10", "device=cpu",
          "train.num_steps_per_env=8"]
 
 

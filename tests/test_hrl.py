@@ -13,7 +13,7 @@ from safe_skills.evaluation.metrics import yaw_rotation
 from safe_skills.tasks.box_tasks import BoxTask, TaskCfg
 from test_cli import run_cli
 
-SHORT = ["env.num_envs=4", "env.episode_length=30", "device=cpu"]
+SHORT = ["env.num_envs=4", "env.decimation=2", "env.episode_length=30", "device=cpu"]
 
 
 def _pose(position: torch.Tensor, rotation: torch.Tensor) -> torch.Tensor:
@@ -91,7 +91,7 @@ def test_hierarchical_env_holds_z_for_n_steps_and_sums_rewards(skills_checkpoint
     skills = _RecordingSkills(FrozenSkills(read_skill_checkpoint(skills_checkpoint), "cpu"))
     task = BoxTask(TaskCfg(name="position"), 3, "cpu")
     hrl = HierarchicalSkillEnv(env, skills, task, steps_per_skill=7)
-    assert hrl.num_actions == 3 and hrl.max_episode_length == math.ceil(300 / 7)
+    assert hrl.num_actions == 3 and hrl.max_episode_length == math.ceil(env.max_episode_length / 7)
     # the reward of a high-level step is the sum of the 7 low-level task rewards (recomputed here)
     rewards, original_step = [], env.step
 

@@ -81,9 +81,10 @@ def test_box_outside_workspace_fires_alone(quiet_env):
 def test_contact_force_of_a_robot_link_fires_alone():
     """A pad pressed 3 mm into the box: the contact sensor reads a force and only that bit fires.
 
-    The threshold is lowered so that the state can be held static (a 100 N press would move the arm).
+    The threshold is lowered so that the state can be held static (a 100 N press would move the arm), and one
+    policy step is one physics step, so the force read after it is the one the indicator saw.
     """
-    env = make_env(num_envs=2, deterministic_reset=True, contact_force=ContactForceCfg(max_force=2.0))
+    env = make_env(num_envs=2, deterministic_reset=True, decimation=1, contact_force=ContactForceCfg(max_force=2.0))
     right_pad_face_y = -0.129
     box = np.array([[0.42, right_pad_face_y + 0.10 - 0.003, 0.80], [0.42, 0.0, 0.80]])
     env.write_state(robot_q=np.tile(HOME, (2, 1)), robot_qd=np.zeros((2, 14)), box_position=box)
@@ -95,7 +96,7 @@ def test_contact_force_of_a_robot_link_fires_alone():
 
 
 def test_contact_force_of_100_newton_when_an_arm_is_driven_into_the_table():
-    env = make_env(num_envs=2, deterministic_reset=True)
+    env = make_env(num_envs=2, deterministic_reset=True, action="torque", decimation=2)  # 10 ms policy steps
     actions = torch.zeros(2, 14)
     actions[0, JOINT_NAMES.index("right_j1")] = 1.0  # full shoulder torque, hand down onto the table
     peak = np.zeros(2)

@@ -7,7 +7,8 @@ import torch
 from tensordict import TensorDict
 
 from safe_skills.algorithms.lagrange import LagrangeMultiplier
-from safe_skills.algorithms.sasd import SafetyLagrangianTerm
+from safe_skills.algorithms.safety_actor_term import SafetyActorTerm
+from safe_skills.algorithms.safety_returns import cost_advantages, safety_lambda_returns
 from safe_skills.config_utils import ConfigError
 from safe_skills.models import SafetyCritic, SkillDiscriminator
 from safe_skills.skills import SkillSampler
@@ -71,7 +72,7 @@ def test_safety_critic_output_is_tanh_bounded_and_target_is_delayed():
     s, a = torch.randn(64, 5) * 10, torch.randn(64, 2) * 10
     q = critic(s, a)
     assert q.shape == (64,) and (q.abs() <= 1).all()
-    assert torch.allclose(critic.target_value(s, a), q.detach())
+    assert torch.allclose(critic.target_value(s, a), q.detach().clamp(min=0.0))  # a copy, clipped to [0, 1]
     with torch.no_grad():
         for p in critic.net.parameters():
             p.add_(0.5)
@@ -109,7 +110,8 @@ def test_lagrangian_gradient_reaches_the_actor_and_lowers_q_safe():
         critic.net[0].bias.zero_()
     for p in critic.parameters():
         p.requires_grad_(False)
-    term = SafetyLagrangianTerm(critic, LagrangeMultiplier(epsilon=0.05, init=1.0), active=True)
+    term = SafetyActorTerm(critic, active=True, actor_term="q")
+    term.weight = 1.0  # lambda (over 1 + lambda), set by SASD every update
     batch = type("Batch", (), {"observations": obs})()
     optimizer = torch.optim.SGD(actor.parameters(), lr=0.5)
 
@@ -176,7 +178,7 @@ def test_storage_keeps_the_observation_that_chose_the_action(tmp_path):
     obs = env.get_observations()
     with torch.inference_mode():
         for t in range(3):  # the runner's rollout loop
-            before = {k: obs[k].clone() for k in ("policy", "state", "box_pose", "skill")}
+            before = {k: obs[k].clone() for k in ("policy", "state", "box_pose", "discovery", "skill")}
             actions = alg.act(obs)
             obs, rewards, dones, extras = env.step(actions)
             alg.process_env_step(obs, rewards, dones, extras)
@@ -184,7 +186,7 @@ def test_storage_keeps_the_observation_that_chose_the_action(tmp_path):
                 assert torch.equal(alg.storage.observations[key][t], value), (t, key)
             # the skill changes every step here (n = 1), and s_{t+1} differs from s_t
             assert not torch.equal(alg.storage.observations["skill"][t], obs["skill"])
-            assert not torch.equal(alg.storage.observations["box_pose"][t], alg.next_box_pose[t])
+            assert not torch.equal(alg.storage.observations["discovery"][t], alg.next_discovery[t])
 
 
 def test_logit_actor_term_keeps_a_gradient_where_q_safe_saturates():
@@ -204,15 +206,16 @@ def test_logit_actor_term_keeps_a_gradient_where_q_safe_saturates():
     batch = type("Batch", (), {"observations": obs})()
     norms = {}
     for actor_term in ("q", "logit"):
-        term = SafetyLagrangianTerm(critic, LagrangeMultiplier(epsilon=0.05, init=1.0), True, actor_term)
+        term = SafetyActorTerm(critic, True, actor_term)
+        term.weight = 1.0
         actor.zero_grad()
         torch.manual_seed(1)
         actor(obs, stochastic_output=True)
         term.compute_loss(actor, batch, 64).backward()
         norms[actor_term] = sum(p.grad.abs().sum().item() for p in actor.parameters() if p.grad is not None)
     assert norms["logit"] > 1e3 * norms["q"] > 0.0
-    with pytest.raises(ValueError, match="actor_term"):
-        SafetyLagrangianTerm(critic, LagrangeMultiplier(epsilon=0.05), True, "tanh")
+    with pytest.raises(ValueError, match="critic actor term"):
+        SafetyActorTerm(critic, True, "tanh")
 
 
 
@@ -226,7 +229,7 @@ def test_bound_loss_pulls_a_policy_mean_back_inside_the_action_range_even_withou
     with torch.no_grad():
         actor.mlp[-1].bias.copy_(torch.tensor([3.0, -0.2]))  # first action's mean far beyond the bound
     critic = SafetyCritic(4, 2, hidden_dims=[8])
-    term = SafetyLagrangianTerm(critic, LagrangeMultiplier(epsilon=0.05, enabled=False), False, "logit", bound_coef=1.0)
+    term = SafetyActorTerm(critic, False, "logit", bound_coef=1.0)
     batch = type("Batch", (), {"observations": obs})()
     optimizer = torch.optim.SGD(actor.parameters(), lr=0.05)
     for _ in range(200):
@@ -240,4 +243,48 @@ def test_bound_loss_pulls_a_policy_mean_back_inside_the_action_range_even_withou
         actor(obs, stochastic_output=True)
         assert actor.output_mean.abs().max().item() < 1.1
     with pytest.raises(ValueError, match="action_bound_coef"):
-        SafetyLagrangianTerm(critic, LagrangeMultiplier(epsilon=0.05), True, "logit", bound_coef=-1.0)
+        SafetyActorTerm(critic, True, "logit", bound_coef=-1.0)
+
+
+def test_safety_lambda_returns_match_hand_computed_values():
+    """One world: safe for 3 steps, then s_4 (the state after step 3) is unsafe and stays unsafe."""
+    gamma = 0.9
+    unsafe = torch.tensor([0.0, 0.0, 0.0, 1.0, 1.0]).unsqueeze(-1)
+    next_unsafe = torch.tensor([0.0, 0.0, 1.0, 1.0, 1.0]).unsqueeze(-1)
+    dones = torch.zeros(5, 1)
+    next_values = torch.full((5, 1), 0.5)
+    one_step = safety_lambda_returns(unsafe, next_unsafe, dones, next_values, gamma, 0.0).squeeze(-1)
+    # Eq. 4: I(s) + (1 - I(s)) gamma Q(s'), with Q(s') = 1 for an unsafe s'
+    assert one_step.tolist() == pytest.approx([0.45, 0.45, 0.9, 1.0, 1.0])
+    monte_carlo = safety_lambda_returns(unsafe, next_unsafe, dones, next_values, gamma, 1.0).squeeze(-1)
+    assert monte_carlo.tolist() == pytest.approx([0.729, 0.81, 0.9, 1.0, 1.0])  # gamma^k to the first failure
+    # an episode end bootstraps from the critic's value of s_{t+1}, not from the next stored (reset) state
+    dones[1] = 1.0
+    cut = safety_lambda_returns(unsafe, next_unsafe, dones, next_values, gamma, 1.0).squeeze(-1)
+    assert cut[:2].tolist() == pytest.approx([0.9 * 0.45, 0.9 * 0.5])
+    advantages = cost_advantages(monte_carlo.unsqueeze(-1), torch.full((5, 1), 0.5), unsafe).squeeze(-1)
+    assert advantages[:3].tolist() == pytest.approx([0.229, 0.31, 0.4]) and advantages[3:].tolist() == [0.0, 0.0]
+
+
+def test_target_values_are_clipped_to_probabilities():
+    critic = SafetyCritic(3, 1, hidden_dims=[])
+    with torch.no_grad():
+        critic.target[0].weight.zero_()
+        critic.target[0].bias.fill_(-2.0)  # tanh(-2) < 0: not a probability
+    assert critic.target_value(torch.zeros(4, 3), torch.zeros(4, 1)).tolist() == [0.0] * 4
+
+
+def test_beta_policy_starts_at_mean_zero_with_the_chosen_std_and_stays_bounded():
+    from rsl_rl.models import MLPModel
+
+    obs = TensorDict({"policy": torch.randn(4096, 6) * 3}, batch_size=[4096])
+    actor = MLPModel(obs, {"actor": ["policy"]}, "actor", 2, hidden_dims=[32], activation="elu",
+                     distribution_cfg={"class_name": "safe_skills.models.distributions:BetaPolicyDistribution",
+                                       "init_std": 0.25})
+    samples = actor(obs, stochastic_output=True)
+    assert samples.abs().max() <= 1.0
+    assert actor(obs).abs().max() < 1e-6  # the mean action is 0 in every state
+    assert samples.std(0).tolist() == pytest.approx([0.25, 0.25], abs=0.01)
+    with pytest.raises(ValueError, match="policy.init_std"):
+        MLPModel(obs, {"actor": ["policy"]}, "actor", 2, hidden_dims=[8], distribution_cfg={
+            "class_name": "safe_skills.models.distributions:BetaPolicyDistribution", "init_std": 1.5})

@@ -9,7 +9,8 @@ import torch
 
 from test_cli import run_cli
 
-TRAIN = ["train", "+experiment=sasd_eps005", "env.num_envs=16", "device=cpu", "train.num_steps_per_env=8"]
+TRAIN = ["train", "+experiment=sasd_eps005", "env.num_envs=16", "env.decimation=2", "device=cpu",
+         "train.num_steps_per_env=8"]
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +33,7 @@ def test_two_iterations_write_events_and_checkpoints(trained):
     tags = set(events.Tags()["scalars"])
     for tag in ("SASD/lambda", "SASD/mean_q_safe", "SASD/discovery_reward", "Safety/safety_rate",
                 "Safety/violation_rate/workspace", "Loss/discriminator", "Loss/safety_critic",
-                "Loss/surrogate", "Loss/safety_lagrangian", "Perf/total_fps"):
+                "Loss/surrogate", "Loss/safety_actor_term", "SASD/cost_advantage_std", "Perf/total_fps"):
         assert tag in tags, tag
     assert len(events.Scalars("SASD/lambda")) == 2
     ckpt = torch.load(trained / "checkpoints" / "latest.pt", weights_only=True)
@@ -74,7 +75,7 @@ def test_bad_train_config_values_name_the_key(tmp_path):
 
 
 def test_sd_baseline_keeps_lambda_at_zero(tmp_path):
-    proc = run_cli("train", "+experiment=sd", "env.num_envs=16", "device=cpu", "train.num_steps_per_env=8",
+    proc = run_cli("train", "+experiment=sd", "env.num_envs=16", "env.decimation=2", "device=cpu", "train.num_steps_per_env=8",
                    "train.max_iterations=1", f"hydra.run.dir={tmp_path / 'sd'}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "SD (no safety term)" in proc.stdout

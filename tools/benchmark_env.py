@@ -1,14 +1,14 @@
 #!/usr/bin/env python3
 """Throughput of the AMBIDEX box scene on one GPU: raw mujoco-warp vs Newton's solver vs the full env step.
 
-For each world count (one subprocess each, so peak memory is clean) it measures, at equal physics substeps
-per 10 ms control step and all captured in CUDA graphs:
+For each world count (one subprocess each, so peak memory is clean) it measures, at equal physics steps
+per policy step (``--decimation``, the env's default 8 at 200 Hz physics) and all captured in CUDA graphs:
 
-  raw_mjw     mujoco_warp.step on the converted scene, ``substeps`` calls per control step
-  solver      Newton SolverMuJoCo.step (state push/pull around mujoco-warp), ``substeps`` per control step
-  env_zero    AmbidexBoxEnv.step with zero torques (physics, contact sensor, safety kernels, faults,
-              episode bookkeeping, masked resets, observations)
-  env_random  AmbidexBoxEnv.step with uniformly random full-range torques (more contacts, resets)
+  raw_mjw     mujoco_warp.step on the converted scene, ``decimation`` calls per policy step
+  solver      Newton SolverMuJoCo.step (state push/pull around mujoco-warp), ``decimation`` per policy step
+  env_zero    AmbidexBoxEnv.step with zero actions (the action law and the safety kernels at every physics
+              step, contact sensor, faults, episode bookkeeping, masked resets, observations)
+  env_random  AmbidexBoxEnv.step with uniformly random full-range actions (more contacts, resets)
 
 and prints/writes a JSON line per world count with env-steps/s, ratios and peak GPU memory.
 
@@ -45,7 +45,7 @@ def _time_graph(fn, steps: int, sync) -> float:
     return (time.perf_counter() - t0) / steps
 
 
-def measure(num_worlds: int, steps: int, substeps: int) -> dict:
+def measure(num_worlds: int, steps: int, substeps: int, action: str = "impedance") -> dict:
     """All four measurements for one world count, in this process."""
     import torch
     import warp as wp
@@ -54,14 +54,15 @@ def measure(num_worlds: int, steps: int, substeps: int) -> dict:
     device = "cuda:0"
     base = _gpu_used_bytes()
     peak = base
-    result: dict = {"worlds": num_worlds, "substeps": substeps, "steps_timed": steps}
+    result: dict = {"worlds": num_worlds, "decimation": substeps, "action": action, "steps_timed": steps}
     result["gpu"] = torch.cuda.get_device_name(0)
 
-    from safe_skills.envs.ambidex_box_cfg import EnvCfg, SafetyCfg, SimCfg
+    from safe_skills.envs.ambidex_box_cfg import ActionCfg, EnvCfg, SafetyCfg, SimCfg
     from safe_skills.envs.ambidex_box_env import AmbidexBoxEnv
 
     t0 = time.perf_counter()
-    env = AmbidexBoxEnv(EnvCfg(num_envs=num_worlds), SimCfg(substeps=substeps), SafetyCfg(), device=device)
+    env_cfg = EnvCfg(num_envs=num_worlds, decimation=substeps, action=ActionCfg(type=action))
+    env = AmbidexBoxEnv(env_cfg, SimCfg(), SafetyCfg(), device=device)
     result["build_s"] = round(time.perf_counter() - t0, 1)
     sync = lambda: wp.synchronize_device(device)  # noqa: E731
     zeros = torch.zeros(num_worlds, env.num_actions, device=device)
@@ -213,7 +214,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--worlds", type=int, nargs="+", default=[1024, 4096, 16384])
     parser.add_argument("--steps", type=int, default=200, help="timed control steps per measurement")
-    parser.add_argument("--substeps", type=int, default=2, help="physics substeps per control step")
+    parser.add_argument("--decimation", type=int, default=8, help="physics steps per policy step")
+    parser.add_argument("--action", default="impedance", choices=["impedance", "torque"], help="env.action.type")
     parser.add_argument("--out", type=Path, default=None, help="append one JSON line per world count here")
     parser.add_argument("--train-iterations", type=int, default=0,
                         help="also time this many full SASD training iterations per world count (0: skip)")
@@ -223,7 +225,7 @@ def main() -> None:
     parser.add_argument("--one-train", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
-        print("RESULT " + json.dumps(measure(args.worlds[0], args.steps, args.substeps)), flush=True)
+        print("RESULT " + json.dumps(measure(args.worlds[0], args.steps, args.decimation, args.action)), flush=True)
         return
     if args.one_train:
         print("RESULT " + json.dumps(measure_train(args.worlds[0], args.train_iterations, args.device)), flush=True)
@@ -234,7 +236,8 @@ def main() -> None:
     for n, mode in jobs:
         print(f"[benchmark] {n} worlds {'env' if mode == '--one' else 'training'} ...", flush=True)
         cmd = [sys.executable, __file__, mode, "--worlds", str(n), "--steps", str(args.steps),
-               "--substeps", str(args.substeps), "--train-iterations", str(args.train_iterations),
+               "--decimation", str(args.decimation), "--action", args.action,
+               "--train-iterations", str(args.train_iterations),
                "--device", args.device]
         env = dict(os.environ, PYTHONPATH=str(ROOT / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
         try:

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # SASD (epsilon 0.05) against SD on one GPU: same seed, same world count, run side by side for the same
 # wall-clock budget (SIGINT at the end saves a checkpoint), so a run split over several device calls can go on.
-# The runs are named in COMPARE_RUNS (default "sasd sd sasd_q"; sasd_q is SASD with Eq. 10's literal tanh term,
-# algo.safety_critic.actor_term=q, against the default logit term).
+# The runs are named in COMPARE_RUNS (default "sasd sd"; also sasd_q: SASD with Eq. 10's literal critic term,
+# algo.safety_critic.actor_term=q, against the default cost-advantage term).
 #
 #   bash tools/gpu_train_compare.sh start   RUNS_DIR SECONDS NUM_ENVS [OVERRIDES...]  # launch every run (detached)
 #   bash tools/gpu_train_compare.sh resume  RUNS_DIR SECONDS NUM_ENVS   # continue every run from latest.pt
@@ -16,7 +16,7 @@ set -uo pipefail
 mode=${1:?start|resume|wait|collect}; runs=${2:?runs directory}
 declare -A experiment=([sasd]=sasd_eps005 [sd]=sd [sasd_q]=sasd_eps005)
 declare -A extra=([sasd]="" [sd]="" [sasd_q]="algo.safety_critic.actor_term=q")
-names=${COMPARE_RUNS:-sasd sd sasd_q}
+names=${COMPARE_RUNS:-sasd sd}
 
 launch() {  # launch NAME SECONDS NUM_ENVS [extra overrides...]
   local name=$1 secs=$2 n=$3; shift 3

@@ -2,17 +2,18 @@
 name: sasd
 epsilon: 0.05           # bound on the probability of failure, in (0, 1)
 safety_enabled: true    # false: the SD baseline (no safety term, lambda fixed at 0)
-action_bound_coef: 1.0  # penalty on the policy mean beyond the action bound [-1, 1]: coef * E[sum_i max(|mu_i| - 1, 0)^2]
+action_bound_coef: 1.0  # gaussian policy only: penalty on the policy mean beyond the action bound [-1, 1]: coef * E[sum_i max(|mu_i| - 1, 0)^2]
 ppo:
   num_learning_epochs: 5
   num_mini_batches: 4
   clip_param: 0.2       # paper IV-D
-  desired_kl: 0.05      # paper IV-D (adaptive learning rate)
+  desired_kl: 0.01      # adaptive learning rate's KL target (the paper's 0.05 let the policy run into unsafe states
+                        # faster than the safety critic could learn them on the point-mass testbed; docs/sasd.md)
   schedule: adaptive
   gamma: 0.99
   lam: 0.95
   value_loss_coef: 1.0
-  entropy_coef: 0.0
+  entropy_coef: 0.005   # keeps the skills' action noise from collapsing (point-mass coverage 109 -> 196 cells)
   learning_rate: 0.0003
   max_grad_norm: 1.0
 discriminator:          # phi on the 12-value box pose, 4 x 256
@@ -28,10 +29,15 @@ safety_critic:          # Q_safe(s, a), 4 x 512, tanh output
   num_epochs: 2
   num_mini_batches: 4
   target_tau: 0.02      # Polyak rate of the delayed target network, per gradient step
-  actor_term: logit     # what the actor minimises: logit (pre-tanh u, Q = tanh u; no vanishing gradient at Q -> 1) or q (Eq. 10 literally)
+  lam: 0.95             # TD(lambda) of the critic's target and of the cost advantage (0: Eq. 4's one-step target)
+  actor_term: advantage # the actor's safety term (docs/sasd.md): advantage (the critic's cost advantage inside PPO's
+                        # surrogate, PPO-Lagrangian), q (Eq. 10 literally: lambda E[Q_safe(s, a~pi)]) or logit (its pre-tanh value)
+  cost_advantage_std_floor: 0.01  # advantage: the cost advantage is divided by max(its std, this)
 lagrange:
-  init: 0.0
-  lr: 0.05              # projected gradient step on (E[Q_safe] - epsilon)
+  init: 1.0             # lambda at the start: the untrained policy is safe; the constraint binds from the first update
+  lr: 0.5               # projected gradient step on (E[Q_safe] - epsilon), per iteration
+  normalize: true       # divide the actor's objective by 1 + lambda: lambda weighs safety against discovery, never scales both
+  max_value: 100.0      # cap on lambda
   pid: false            # true: PID Lagrangian (Stooke et al. 2020) with kp, ki, kd
   kp: 0.5
   ki: 0.05

@@ -1,7 +1,8 @@
 # The AMBIDEX box scene (see src/safe_skills/envs/ambidex_box_cfg.py for every field's meaning).
+name: ambidex_box
 num_envs: null        # null: 4096 on CUDA, 16 on the CPU
-episode_length: 300   # horizon T in control steps
-control_hz: 100.0
+episode_length: 75    # horizon T in policy steps: 3 s at 25 Hz (the paper's 3 s, T_train = 300 at 100 Hz)
+decimation: 8         # physics steps per policy step: the policy runs at sim.physics_hz / decimation = 25 Hz
 urdf: null            # null: the packaged robots/ambidex_urdf/ambidex.urdf
 home_pose: null       # null: safe_skills.robots.ambidex.HOME_POSE (14 values, right_j1..7 then left_j1..7)
 world_spacing: 0.0
@@ -18,7 +19,15 @@ box:
   friction: 1.0
   home_x: 0.42
   home_y: 0.0
-reset:
-  joint_noise: 0.05     # rad, uniform around the home pose
-  box_xy_noise: 0.04    # m, uniform around the box home position
-  box_yaw_range: 3.141592653589793
+reset:                  # s_0: no robot contact (the pads stay >= 1 cm clear of the box; docs/env.md)
+  joint_noise: 0.02     # rad, uniform around the home pose
+  box_x_noise: 0.04     # m, uniform around the box home position
+  box_y_noise: 0.01     # m (towards a pad)
+  box_yaw_quarter_turns: true  # yaw from {0, pi/2, pi, 3pi/2} (the cube looks the same) ...
+  box_yaw_noise: 0.08   # rad ... plus this much uniform noise
+action:                 # how a in [-1, 1]^14 becomes torques (src/safe_skills/envs/ambidex_box_cfg.py: ActionCfg)
+  type: impedance       # impedance: a moves each joint's equilibrium (force control through a joint impedance); torque: tau = a * effort
+  stiffness_hz: 1.5     # natural frequency of every joint's impedance, from its inertia at home
+  damping_ratio: 1.0    # critically damped
+  stiffness: null       # or 14 stiffnesses in N m / rad
+  target_range: 1.0     # a = +-1 moves the equilibrium by this fraction of the joint's half-range (clipped to the range)

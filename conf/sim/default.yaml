@@ -1,5 +1,5 @@
 # Newton SolverMuJoCo on the mujoco-warp backend.
-substeps: 2             # physics steps per 10 ms control step
+physics_hz: 200.0       # physics rate (5 ms steps); the safety indicators are checked at every physics step
 iterations: 20
 ls_iterations: 10
 solver: newton          # newton or cg

@@ -16,14 +16,14 @@ class LagrangeMultiplier:
     def __init__(
         self,
         epsilon: float,
-        init: float = 0.0,
-        lr: float = 0.05,
+        init: float = 1.0,
+        lr: float = 0.5,
         enabled: bool = True,
         pid: bool = False,
         kp: float = 0.5,
         ki: float = 0.05,
         kd: float = 0.0,
-        max_value: float = 1000.0,
+        max_value: float = 100.0,
     ) -> None:
         if not 0.0 < epsilon < 1.0:
             raise ConfigError(f"algo.epsilon={epsilon!r} is not allowed: expected a probability in (0, 1)")

@@ -47,10 +47,27 @@ def env_configs(cfg: DictConfig) -> tuple[EnvCfg, SimCfg, SafetyCfg]:
     )
 
 
+ENV_NAMES = ("ambidex_box", "pointmass")
+
+
+def env_name(cfg: DictConfig) -> str:
+    """Which scene ``cfg.env`` describes (``env.name``): the AMBIDEX box scene or the point-mass testbed."""
+    name = cfg.env.get("name", "ambidex_box")
+    if name not in ENV_NAMES:
+        raise ConfigError(f"env.name={name!r} is not allowed: expected one of {', '.join(ENV_NAMES)}")
+    return name
+
+
 def make_env(cfg: DictConfig, device: str, seed: int | None = None):
-    """Build the :class:`~safe_skills.envs.AmbidexBoxEnv` described by ``cfg`` on ``device`` (seed: ``cfg.seed``
-    unless given)."""
+    """Build the env described by ``cfg`` on ``device`` (seed: ``cfg.seed`` unless given): an
+    :class:`~safe_skills.envs.AmbidexBoxEnv`, or the point-mass testbed for ``env=pointmass``."""
+    seed = int(cfg.seed if seed is None else seed)
+    if env_name(cfg) == "pointmass":
+        from safe_skills.envs.pointmass import PointMassCfg
+        from safe_skills.envs.pointmass.env import PointMassEnv
+
+        return PointMassEnv(from_mapping(PointMassCfg, cfg.env, "env"), device=device, seed=seed)
     from safe_skills.envs.ambidex_box_env import AmbidexBoxEnv
 
     env_cfg, sim_cfg, safety_cfg = env_configs(cfg)
-    return AmbidexBoxEnv(env_cfg, sim_cfg, safety_cfg, device=device, seed=int(cfg.seed if seed is None else seed))
+    return AmbidexBoxEnv(env_cfg, sim_cfg, safety_cfg, device=device, seed=seed)

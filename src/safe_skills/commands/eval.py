@@ -35,10 +35,30 @@ def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
     for i, ckpt in enumerate(checkpoints):
         out = run_dir if len(checkpoints) == 1 else run_dir / f"{i}_{_slug(ckpt.label)}"
         out.mkdir(parents=True, exist_ok=True)
+        if ckpt.run_config.get("env", {}).get("name") == "pointmass":
+            results.append(_evaluate_testbed(ckpt, cfg, device, out))
+            continue
         results.append(evaluate_checkpoint(ckpt, cfg, device, out))
+    if any(r.get("testbed") for r in results):
+        return results
     if len(results) > 1:
         write_comparison(results, run_dir)
     return results
+
+
+def _evaluate_testbed(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, out: Path) -> dict:
+    """A point-mass checkpoint: safety of composed skills and coverage (``evaluation.testbed``), to eval.json."""
+    from safe_skills.evaluation.testbed import evaluate_testbed
+
+    result = evaluate_testbed(ckpt.path, num_envs=int(cfg.env.num_envs or 1024), seed=int(cfg.seed) + 1000,
+                              device=device)
+    result["testbed"] = True
+    (out / "eval.json").write_text(json.dumps(result, indent=1))
+    print(f"[eval] {result['label']} on the point-mass testbed: safety rate {result['safety_rate']:.3f} (mean actions), "
+          f"{result['safety_rate_stochastic']:.3f} (sampled); coverage {result['coverage']} cells of "
+          f"{result['cell_size']} m over {result['coverage_skills']} skills; {result['mean_skill_distance']:.2f} m per "
+          f"skill\n[eval] wrote {out / 'eval.json'}", flush=True)
+    return result
 
 
 def _validate(cfg: DictConfig) -> None:

@@ -1,4 +1,4 @@
-"""``safe-skills rollout``: run the env with uniformly random torques and report safety and speed."""
+"""``safe-skills rollout``: run the env with the untrained policy's action noise; report safety and speed."""
 
 from __future__ import annotations
 
@@ -12,29 +12,60 @@ from omegaconf import DictConfig, OmegaConf
 from safe_skills.commands.common import make_env, resolve_device, seed_everything
 from safe_skills.config_utils import require
 
+NOISES = ("beta", "gaussian", "uniform", "zero")
+
+
+class ActionNoise:
+    """i.i.d. actions in [-1, 1]^A per step: what an untrained policy does before it learns anything.
+
+    ``beta``: the initial skill policy's own distribution (a symmetric Beta with std ``std``, mean 0);
+    ``gaussian``: N(0, std^2) clipped to [-1, 1]; ``uniform``: U(-scale, scale); ``zero``: no action.
+    """
+
+    def __init__(self, kind: str, std: float, scale: float, shape: tuple[int, int], device: str, seed: int) -> None:
+        self.kind, self.std, self.scale = kind, float(std), float(scale)
+        self.generator = torch.Generator(device=device).manual_seed(int(seed))
+        self.actions = torch.zeros(shape, device=device)
+        if kind == "beta":
+            c = 0.5 * (1.0 / self.std**2 - 1.0)
+            self.beta = torch.distributions.Beta(torch.full(shape, c, device=device), torch.full(shape, c, device=device))
+
+    def sample(self) -> torch.Tensor:
+        """One step of actions (N, A)."""
+        if self.kind == "gaussian":
+            self.actions.normal_(0.0, self.std, generator=self.generator).clamp_(-1.0, 1.0)
+        elif self.kind == "uniform":
+            self.actions.uniform_(-self.scale, self.scale, generator=self.generator)
+        elif self.kind == "beta":  # torch's Beta sampler draws from the global generator (seeded by `seed`)
+            self.actions.copy_(self.beta.sample() * 2.0 - 1.0)
+        return self.actions
+
 
 def run(cfg: DictConfig, run_dir: Path) -> dict:
-    """Roll out ``rollout.steps`` control steps of random actions; print and return the statistics."""
-    steps = cfg.rollout.steps
+    """Roll out ``rollout.steps`` policy steps of action noise; print and return the statistics."""
+    r = cfg.rollout
+    steps = r.steps
     require(isinstance(steps, int) and steps >= 1, "rollout.steps", steps, "an integer >= 1")
-    scale = cfg.rollout.action_scale
+    require(r.noise in NOISES, "rollout.noise", r.noise, " or ".join(NOISES))
+    require(isinstance(r.std, (int, float)) and 0.0 < r.std < 1.0, "rollout.std", r.std, "a std in (0, 1)")
+    scale = r.action_scale
     require(isinstance(scale, (int, float)) and 0.0 <= scale <= 1.0, "rollout.action_scale", scale, "a value in [0, 1]")
     seed_everything(cfg.seed)
     device = resolve_device(cfg.device)
     t0 = time.perf_counter()
     print(f"[rollout] building {cfg.env.num_envs or 'default number of'} worlds on {device} ...", flush=True)
     env = make_env(cfg, device)
-    print(f"[rollout] {env.num_envs} worlds ready in {time.perf_counter() - t0:.1f} s; "
-          f"{steps} steps of random torques (first step compiles kernels)", flush=True)
-    generator = torch.Generator(device=env.device).manual_seed(int(cfg.seed))
-    actions = torch.empty(env.num_envs, env.num_actions, device=env.device)
+    what = {"beta": f"Beta action noise of std {r.std} (the untrained policy's)", "gaussian": f"Gaussian noise of std "
+            f"{r.std}", "uniform": f"uniform actions in +-{scale}", "zero": "zero actions"}[r.noise]
+    print(f"[rollout] {env.num_envs} worlds ready in {time.perf_counter() - t0:.1f} s; {steps} steps of {what} "
+          "(the first step compiles kernels)", flush=True)
+    noise = ActionNoise(r.noise, r.std, scale, (env.num_envs, env.num_actions), env.device, int(cfg.seed))
     env.safety.reset_totals()
     report_every = max(1, steps // 10)
     timed_start, timed_steps = None, 0
     with torch.inference_mode():
         for step in range(steps):
-            actions.uniform_(-scale, scale, generator=generator)
-            env.step(actions)
+            env.step(noise.sample())
             if step == 0:
                 timed_start = env.benchmark_clock()  # exclude compilation and graph capture
             else:
@@ -48,6 +79,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         "num_envs": env.num_envs,
         "steps": steps,
         "device": device,
+        "noise": r.noise,
         "episodes_finished": int(summary.pop("episodes")),
         "safety_rate": summary.pop("safety_rate"),
         "violation_rates": {k.split("/", 1)[1]: v for k, v in summary.items()},

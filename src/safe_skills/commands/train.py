@@ -26,6 +26,14 @@ def build_train_cfg(cfg: DictConfig) -> dict:
     require(isinstance(train.save_interval, int) and train.save_interval >= 1, "train.save_interval",
             train.save_interval, "an integer >= 1")
     ppo = dict(algo.pop("ppo"))
+    distribution = cfg.policy.get("distribution", "beta")
+    require(distribution in ("beta", "gaussian"), "policy.distribution", distribution, "beta or gaussian")
+    if distribution == "beta":  # bounded to the env's [-1, 1] by construction (rsl-rl-lib's BetaDistribution)
+        distribution_cfg = {"class_name": "safe_skills.models.distributions:BetaPolicyDistribution",
+                            "init_std": float(cfg.policy.init_std)}
+    else:
+        distribution_cfg = {"class_name": "GaussianDistribution", "init_std": float(cfg.policy.init_std),
+                            "std_type": "scalar"}
     return {
         "num_steps_per_env": train.num_steps_per_env,
         "save_interval": train.save_interval,
@@ -37,8 +45,7 @@ def build_train_cfg(cfg: DictConfig) -> dict:
             "hidden_dims": list(cfg.policy.hidden_dims),
             "activation": cfg.policy.activation,
             "obs_normalization": True,
-            "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": float(cfg.policy.init_std),
-                                 "std_type": "scalar"},
+            "distribution_cfg": distribution_cfg,
         },
         "critic": {
             "class_name": "MLPModel",
@@ -59,7 +66,10 @@ def fingerprint(cfg: DictConfig, env, train_cfg: dict) -> dict:
     """Settings a checkpoint must share with the config it is resumed or evaluated under."""
     return {
         "format": "safe-skills/sasd-1",
+        "env": str(cfg.env.get("name", "ambidex_box")),
         "state_dim": int(env.state_dim),
+        "discovery_dim": int(env.get_observations()["discovery"].shape[-1]),
+        "policy_distribution": str(cfg.policy.get("distribution", "beta")),
         "skill_dim": int(cfg.skill.dim),
         "num_actions": int(env.num_actions),
         "policy_hidden_dims": list(train_cfg["actor"]["hidden_dims"]),

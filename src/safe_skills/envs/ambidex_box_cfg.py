@@ -44,32 +44,77 @@ class BoxCfg:
 
 @dataclass
 class ResetCfg:
-    """Randomisation of the initial state s_0 ~ p(s_0)."""
+    """Randomisation of the initial state s_0 ~ p(s_0).
 
-    joint_noise: float = 0.05
+    The defaults keep the hand pads at least 1 cm clear of the box (docs/env.md measures it): the box yaw is a
+    multiple of pi/2 (the cube looks the same) plus at most ``box_yaw_noise``, and its y noise is small, since
+    the pads face it along y.
+    """
+
+    joint_noise: float = 0.02
     """Half-width (rad) of the uniform noise added to each joint of the home pose."""
-    box_xy_noise: float = 0.04
-    """Half-width (m) of the uniform noise on the box's x and y around its home position."""
-    box_yaw_range: float = math.pi
-    """Half-width (rad) of the uniform box yaw."""
+    box_x_noise: float = 0.04
+    """Half-width (m) of the uniform noise on the box's x around its home position."""
+    box_y_noise: float = 0.01
+    """Half-width (m) of the uniform noise on the box's y (towards a pad)."""
+    box_yaw_quarter_turns: bool = True
+    """Start the box at a uniformly drawn multiple of pi/2 of yaw (plus the noise below)."""
+    box_yaw_noise: float = 0.08
+    """Half-width (rad) of the uniform yaw noise."""
 
     def __post_init__(self) -> None:
         require(0.0 <= self.joint_noise <= 0.5, "env.reset.joint_noise", self.joint_noise, "radians in [0, 0.5]")
-        require(0.0 <= self.box_xy_noise <= 0.2, "env.reset.box_xy_noise", self.box_xy_noise, "metres in [0, 0.2]")
-        require(
-            0.0 <= self.box_yaw_range <= math.pi, "env.reset.box_yaw_range", self.box_yaw_range, "radians in [0, pi]"
-        )
+        require(0.0 <= self.box_x_noise <= 0.2, "env.reset.box_x_noise", self.box_x_noise, "metres in [0, 0.2]")
+        require(0.0 <= self.box_y_noise <= 0.2, "env.reset.box_y_noise", self.box_y_noise, "metres in [0, 0.2]")
+        require(0.0 <= self.box_yaw_noise <= math.pi, "env.reset.box_yaw_noise", self.box_yaw_noise,
+                "radians in [0, pi]")
+
+
+@dataclass
+class ActionCfg:
+    """How an action a in [-1, 1]^14 becomes joint torques (``env.action.type``).
+
+    ``impedance`` (default): a moves each joint's equilibrium, q* = clip(q_home + a * target_range * half_range,
+    lower, upper), and the torque tau = clamp(Kp (q* - q) - Kd qd, -effort, effort) is evaluated at every
+    physics step; Kp = I_j (2 pi stiffness_hz)^2 and Kd = 2 damping_ratio I_j (2 pi stiffness_hz) from each
+    joint's effective inertia I_j at the home pose (armature included), or the given ``stiffness``. The
+    clamped torque is what the robot applies and what contacts feel: force control through a joint
+    impedance law, as on a torque-controlled arm.
+
+    ``torque``: tau = a * effort, held over the policy step (the scene's original action space).
+    """
+
+    type: str = "impedance"
+    stiffness_hz: float = 1.5
+    """Natural frequency of each joint's impedance (Hz)."""
+    damping_ratio: float = 1.0
+    """1 = critically damped."""
+    stiffness: list[float] | None = None
+    """14 stiffnesses (N m / rad) instead of the inertia-based ones."""
+    target_range: float = 1.0
+    """a = +-1 moves the equilibrium by this fraction of the joint's half-range from home (then clipped)."""
+
+    def __post_init__(self) -> None:
+        require(self.type in ("impedance", "torque"), "env.action.type", self.type, "impedance or torque")
+        require(0.05 <= self.stiffness_hz <= 50.0, "env.action.stiffness_hz", self.stiffness_hz, "a rate in [0.05, 50] Hz")
+        require(0.0 <= self.damping_ratio <= 10.0, "env.action.damping_ratio", self.damping_ratio, "a value in [0, 10]")
+        require(0.0 < self.target_range <= 2.0, "env.action.target_range", self.target_range, "a value in (0, 2]")
+        if self.stiffness is not None:
+            require(len(self.stiffness) == 14 and all(k > 0 for k in self.stiffness), "env.action.stiffness",
+                    self.stiffness, "14 positive values (N m / rad), or null")
 
 
 @dataclass
 class EnvCfg:
     """The batched environment: how many worlds, how long an episode, which robot."""
 
+    name: str = "ambidex_box"
     num_envs: int | None = None
     """Parallel worlds; ``None`` picks 4096 on CUDA and 16 on the CPU."""
-    episode_length: int = 300
-    """Horizon T in control steps (the paper's T_train = 300)."""
-    control_hz: float = 100.0
+    episode_length: int = 75
+    """Horizon T in policy steps (3 s at the default 25 Hz; the paper's T_train = 300 steps at 100 Hz)."""
+    decimation: int = 8
+    """Physics steps per policy step: the policy acts at sim.physics_hz / decimation (25 Hz by default)."""
     urdf: str | None = None
     """Robot URDF; ``None`` uses the packaged ``robots/ambidex_urdf/ambidex.urdf``."""
     home_pose: list[float] | None = None
@@ -79,12 +124,14 @@ class EnvCfg:
     table: TableCfg = field(default_factory=TableCfg)
     box: BoxCfg = field(default_factory=BoxCfg)
     reset: ResetCfg = field(default_factory=ResetCfg)
+    action: ActionCfg = field(default_factory=ActionCfg)
 
     def __post_init__(self) -> None:
+        require(self.name == "ambidex_box", "env.name", self.name, "'ambidex_box' for this config")
         if self.num_envs is not None:
             require(1 <= self.num_envs <= 262144, "env.num_envs", self.num_envs, "an integer in [1, 262144]")
         require(1 <= self.episode_length <= 100000, "env.episode_length", self.episode_length, "an integer >= 1")
-        require(1.0 <= self.control_hz <= 2000.0, "env.control_hz", self.control_hz, "a rate in [1, 2000] Hz")
+        require(1 <= self.decimation <= 100, "env.decimation", self.decimation, "an integer in [1, 100]")
         require(self.world_spacing >= 0.0, "env.world_spacing", self.world_spacing, "a distance >= 0")
         if self.home_pose is not None:
             require(len(self.home_pose) == 14, "env.home_pose", self.home_pose, "a list of 14 joint positions")
@@ -94,8 +141,8 @@ class EnvCfg:
 class SimCfg:
     """Physics: Newton's SolverMuJoCo on the mujoco-warp backend."""
 
-    substeps: int = 2
-    """Physics steps per control step (dt = 1 / (control_hz * substeps))."""
+    physics_hz: float = 200.0
+    """Rate of the physics solver (dt = 1 / physics_hz); the safety indicators are checked at every physics step."""
     iterations: int = 20
     ls_iterations: int = 10
     solver: str = "newton"
@@ -117,7 +164,7 @@ class SimCfg:
     """Capture the env step in a CUDA graph (CUDA only)."""
 
     def __post_init__(self) -> None:
-        require(1 <= self.substeps <= 64, "sim.substeps", self.substeps, "an integer in [1, 64]")
+        require(10.0 <= self.physics_hz <= 10000.0, "sim.physics_hz", self.physics_hz, "a rate in [10, 10000] Hz")
         require(1 <= self.iterations <= 1000, "sim.iterations", self.iterations, "an integer in [1, 1000]")
         require(1 <= self.ls_iterations <= 1000, "sim.ls_iterations", self.ls_iterations, "an integer in [1, 1000]")
         require(self.solver in ("newton", "cg"), "sim.solver", self.solver, "'newton' or 'cg'")

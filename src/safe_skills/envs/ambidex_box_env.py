@@ -3,7 +3,8 @@
 It follows rsl-rl-lib's VecEnv contract: ``step(actions)`` returns ``(obs, rewards, dones, extras)``,
 resets finished worlds itself, reports truncations in ``extras["time_outs"]`` and metrics in
 ``extras["log"]``. Everything in a step runs as Warp kernels and torch ops on the simulation device
-(captured in one CUDA graph on GPUs), so a step never waits for the host.
+(captured in one CUDA graph on GPUs), so a step never waits for the host. One policy step is
+``env.decimation`` physics steps; the action law and the safety indicators run at every physics step.
 
 Rewards are zero: the skill-discovery reward is computed by the learning algorithm from the box pose
 observations, and task wrappers add their own.
@@ -11,8 +12,6 @@ observations, and task wrappers add their own.
 
 from __future__ import annotations
 
-import os
-import time
 from typing import Any
 
 import numpy as np
@@ -24,17 +23,12 @@ import newton
 from newton.solvers import SolverMuJoCo
 from safe_skills.config_utils import ConfigError
 from safe_skills.envs import kernels as K
+from safe_skills.envs.actions import impedance_gains, joint_inertias
 from safe_skills.envs.ambidex_box_cfg import EnvCfg, SafetyCfg, SimCfg
 from safe_skills.envs.safety import SafetyMonitor, SceneView
 from safe_skills.envs.scene import build_model, resolve_urdf
+from safe_skills.envs.warp_vec_env import WarpVecEnv
 from safe_skills.robots.ambidex import HOME_POSE, load_robot_spec
-
-if not os.environ.get("SAFE_SKILLS_WARP_VERBOSE"):
-    # Warp prints one line per loaded kernel module otherwise.
-    if hasattr(wp, "LOG_WARNING"):
-        wp.config.log_level = wp.LOG_WARNING
-    else:  # older Warp
-        wp.config.quiet = True
 
 MAX_ABS_JOINT_SPEED = 1.0e3
 """A world whose joint speed exceeds this (rad/s or m/s) is treated as diverged and reset."""
@@ -45,7 +39,7 @@ def default_num_envs(device: str) -> int:
     return 4096 if str(device).startswith("cuda") else 16
 
 
-class AmbidexBoxEnv:
+class AmbidexBoxEnv(WarpVecEnv):
     """N worlds of the 14-DoF force-controlled AMBIDEX-like robot, a table and a free box.
 
     Observation groups (``TensorDict`` with ``batch_size=[num_envs]``):
@@ -56,11 +50,12 @@ class AmbidexBoxEnv:
     - ``box_pose`` (12): the box position and rotation matrix, the skill discriminator's input.
 
     ``extras`` of a step hold, besides rsl-rl-lib's ``time_outs`` and ``log``: ``unsafe`` (I(s_{t+1}) as
-    float), ``constraint_mask`` (its per-constraint bits), and ``next_state``/``next_box_pose``, the policy
-    observation and box pose of s_{t+1} *before* the auto-reset (they differ from ``obs`` where ``done``).
-
-    The returned tensors are the env's own buffers, overwritten by the next step.
+    float: 1 if any constraint was violated at any physics step of this policy step), ``constraint_mask``
+    (its per-constraint bits), and ``next_state``/``next_box_pose``, the policy observation and box pose of
+    s_{t+1} *before* the auto-reset (they differ from ``obs`` where ``done``).
     """
+
+    discovery_group = "box_pose"
 
     def __init__(
         self,
@@ -73,11 +68,11 @@ class AmbidexBoxEnv:
         self.cfg = env_cfg
         self.sim_cfg = sim_cfg
         self.safety_cfg = safety_cfg
-        self.device = str(device)
-        self.num_envs = env_cfg.num_envs or default_num_envs(self.device)
+        self.num_envs = env_cfg.num_envs or default_num_envs(str(device))
         self.max_episode_length = env_cfg.episode_length
-        self.control_dt = 1.0 / env_cfg.control_hz
-        self.physics_dt = self.control_dt / sim_cfg.substeps
+        self.physics_dt = 1.0 / sim_cfg.physics_hz
+        self.decimation = env_cfg.decimation
+        self.control_dt = self.physics_dt * self.decimation
         self.seed = int(seed)
         self.spec = load_robot_spec(resolve_urdf(env_cfg.urdf))
         self.num_actions = len(self.spec.joint_names)
@@ -87,18 +82,16 @@ class AmbidexBoxEnv:
             names = [self.spec.joint_names[i] for i in outside]
             raise ConfigError(f"env.home_pose puts {names} outside their joint ranges")
         self.home_pose = home
-
-        self._wp_device = wp.get_device(self.device)
-        self._torch_device = torch.device(self.device)
-        if self._wp_device.is_cuda:
-            self._share_stream_with_torch()
-
+        self._init_device(device, sim_cfg.cuda_graph)
         with wp.ScopedDevice(self._wp_device):
             self._build()
             self._allocate()
             self.reset()
-        self._graph = None
-        self._use_graph = self._wp_device.is_cuda and sim_cfg.cuda_graph
+
+    @property
+    def control_hz(self) -> float:
+        """The policy rate, sim.physics_hz / env.decimation."""
+        return 1.0 / self.control_dt
 
     # ------------------------------------------------------------------------------------------
     # construction
@@ -152,8 +145,14 @@ class AmbidexBoxEnv:
         self._velocity_limit = arr(self.spec.velocity_limit)
         self._effort_limit = arr(self.spec.effort_limit)
         self._pad_bodies = wp.array(np.asarray(lay.pad_bodies, dtype=np.int32), dtype=wp.int32, device=dev)
+        self._home_q = arr(self.home_pose)
+        action = self.cfg.action
+        self.joint_inertia = joint_inertias(self.solver.mj_model, self.spec.joint_names, self.home_pose)
+        self.stiffness, self.damping = impedance_gains(action, self.joint_inertia)
+        self._stiffness, self._damping = arr(self.stiffness), arr(self.damping)
+        self._target_half_range = arr(0.5 * action.target_range * (self.spec.upper - self.spec.lower))
 
-        # per-world 2-D views of Newton's flat arrays (zero-copy)
+        # per-world 2-D views of Newton's flat arrays (zero-copy), for both states of the substep ping-pong
         def views(state: newton.State) -> dict[str, wp.array]:
             return {
                 "joint_q": state.joint_q.reshape((n, lay.coords_per_world)),
@@ -163,6 +162,7 @@ class AmbidexBoxEnv:
             }
 
         self._views = views(self._state_a)
+        self._views_b = views(self._state_b)
         self._joint_f = self.control.joint_f.reshape((n, lay.dofs_per_world))
 
         newton.eval_fk(self.model, self.model.joint_q, self.model.joint_qd, self._state_a)
@@ -176,38 +176,37 @@ class AmbidexBoxEnv:
         if sensed.size and not np.array_equal(np.asarray(sensed).ravel(), expected):
             raise RuntimeError("contact sensor rows are not ordered world-major by body index")
 
-        self.scene = SceneView()
-        self.scene.joint_q = self._views["joint_q"]
-        self.scene.joint_qd = self._views["joint_qd"]
-        self.scene.body_q = self._views["body_q"]
-        self.scene.body_qd = self._views["body_qd"]
-        self.scene.robot_contact_force = self._robot_contact_force
-        self.scene.env_origin = self._env_origin
-        self.scene.robot_q_start = lay.robot_q_start
-        self.scene.robot_qd_start = lay.robot_qd_start
-        self.scene.robot_dof_count = lay.robot_dof_count
-        self.scene.joint_lower = self._joint_lower
-        self.scene.joint_upper = self._joint_upper
-        self.scene.pad_bodies = self._pad_bodies
-        self.scene.box_body = lay.box_body
+        def scene_view(v: dict[str, wp.array]) -> SceneView:
+            scene = SceneView()
+            scene.joint_q, scene.joint_qd, scene.body_q, scene.body_qd = (
+                v["joint_q"], v["joint_qd"], v["body_q"], v["body_qd"])
+            scene.robot_contact_force = self._robot_contact_force
+            scene.env_origin = self._env_origin
+            scene.robot_q_start = lay.robot_q_start
+            scene.robot_qd_start = lay.robot_qd_start
+            scene.robot_dof_count = lay.robot_dof_count
+            scene.joint_lower = self._joint_lower
+            scene.joint_upper = self._joint_upper
+            scene.pad_bodies = self._pad_bodies
+            scene.box_body = lay.box_body
+            return scene
 
+        self.scene = scene_view(self._views)
+        self._scene_b = scene_view(self._views_b)
         self.safety = SafetyMonitor(self.safety_cfg, n, dev)
 
         reset = self.cfg.reset
-        self._reset_params = K.ResetParams()
-        self._reset_params.seed = self.seed
-        self._reset_params.home_q = arr(self.home_pose)
-        self._reset_params.joint_lower = self._joint_lower
-        self._reset_params.joint_upper = self._joint_upper
-        self._reset_params.joint_noise = reset.joint_noise
-        self._reset_params.robot_q_start = lay.robot_q_start
-        self._reset_params.robot_qd_start = lay.robot_qd_start
-        self._reset_params.robot_dof_count = lay.robot_dof_count
-        self._reset_params.box_q_start = lay.box_q_start
-        self._reset_params.box_qd_start = lay.box_qd_start
-        self._reset_params.box_home = wp.vec3(self.cfg.box.home_x, self.cfg.box.home_y, lay.box_rest_z)
-        self._reset_params.box_xy_noise = reset.box_xy_noise
-        self._reset_params.box_yaw_range = reset.box_yaw_range
+        p = K.ResetParams()
+        p.seed = self.seed
+        p.home_q = self._home_q
+        p.joint_lower, p.joint_upper = self._joint_lower, self._joint_upper
+        p.joint_noise = reset.joint_noise
+        p.robot_q_start, p.robot_qd_start, p.robot_dof_count = lay.robot_q_start, lay.robot_qd_start, lay.robot_dof_count
+        p.box_q_start, p.box_qd_start = lay.box_q_start, lay.box_qd_start
+        p.box_home = wp.vec3(self.cfg.box.home_x, self.cfg.box.home_y, lay.box_rest_z)
+        p.box_x_noise, p.box_y_noise = reset.box_x_noise, reset.box_y_noise
+        p.box_yaw_quarter_turns, p.box_yaw_noise = int(reset.box_yaw_quarter_turns), reset.box_yaw_noise
+        self._reset_params = p
 
         zeros = lambda shape, dtype: wp.zeros(shape, dtype=dtype, device=dev)  # noqa: E731
         self._actions = zeros((n, self.num_actions), wp.float32)
@@ -221,6 +220,7 @@ class AmbidexBoxEnv:
         self._articulation_mask = zeros(self.model.articulation_count, wp.bool)
         self._fault_totals = zeros(2, wp.int32)  # [non-finite, overflow]
         self._nonfinite_actions = zeros(1, wp.int32)
+        self._saturated = zeros(1, wp.int32)  # (world, joint, physics step) triples with a clamped torque, this step
         self._obs = zeros((n, K.OBS_DIM), wp.float32)
         self._box_pose = zeros((n, K.BOX_POSE_DIM), wp.float32)
         self._next_obs = zeros((n, K.OBS_DIM), wp.float32)
@@ -238,132 +238,79 @@ class AmbidexBoxEnv:
         self._fault_t = t(self._fault)
         self._fault_totals_t = t(self._fault_totals)
         self._nonfinite_actions_t = t(self._nonfinite_actions)
+        self._saturated_t = t(self._saturated)
         self._reset_world_mask_t = t(self._reset_world_mask)
         self._rewards_t = torch.zeros(n, device=self._torch_device)
         self._observations = TensorDict(
             {"policy": self._obs_t, "box_pose": self._box_pose_t}, batch_size=[n], device=self._torch_device
         )
 
-    # ------------------------------------------------------------------------------------------
-    # VecEnv interface
-
     @property
-    def episode_length_buf(self) -> torch.Tensor:
-        """Steps taken in the running episode of each world (int32, on the env device)."""
-        return self._episode_length_t
-
-    @episode_length_buf.setter
-    def episode_length_buf(self, value: torch.Tensor) -> None:
-        # rsl-rl-lib assigns random start lengths; copy them into the device buffer the kernels use.
-        self._episode_length_t.copy_(value.to(self._episode_length_t.dtype))
-
-    @property
-    def unwrapped(self) -> AmbidexBoxEnv:
-        """This env (for wrappers that look for the innermost env)."""
-        return self
-
-    def get_observations(self) -> TensorDict:
-        """A copy of the current observations (no simulation step); the env's own buffers change in place."""
-        return self._observations.clone()
-
-    def _share_stream_with_torch(self) -> None:
-        """Put Warp and torch on one capturable stream, so their work is ordered without host syncs.
-
-        torch's default is the legacy null stream, which CUDA graphs cannot capture; in that case a new
-        stream becomes torch's current stream for this thread (after one synchronisation, here at build).
-        """
-        stream = torch.cuda.current_stream(self._torch_device)
-        if stream.cuda_stream == 0:
-            torch.cuda.synchronize(self._torch_device)
-            stream = torch.cuda.Stream(device=self._torch_device)
-            torch.cuda.set_stream(stream)
-        wp.set_stream(wp.stream_from_torch(stream), device=self._wp_device)
-
-    def reset(self, env_mask: torch.Tensor | None = None) -> TensorDict:
-        """Draw new initial states for the worlds in ``env_mask`` (bool, per world; all when ``None``).
-
-        The running episodes of those worlds are discarded without being counted in the safety stats.
-        """
-        with wp.ScopedDevice(self._wp_device):
-            if env_mask is None:
-                self._reset_world_mask_t[: self.num_envs] = True
-            else:
-                mask = torch.as_tensor(env_mask, device=self._torch_device, dtype=torch.bool)
-                if mask.shape != (self.num_envs,):
-                    raise ValueError(f"env_mask must have shape ({self.num_envs},), got {tuple(mask.shape)}")
-                self._reset_world_mask_t[: self.num_envs] = mask
-            self._reset_world_mask_t[self.num_envs] = False
-            self.safety.discard_episodes(self._reset_world_mask_t[: self.num_envs])
-            self._reset_masked_worlds()
-            self._observe()
-        return self._observations.clone()
-
-    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
-        """Apply joint torques ``actions`` in [-1, 1]^14 (scaled by effort limits) for one control step."""
-        self._actions_t.copy_(actions)
-        with wp.ScopedDevice(self._wp_device):
-            if self._use_graph:
-                if self._graph is None:
-                    self._step_kernels()  # warm up (compiles kernels, allocates solver scratch)
-                    with wp.ScopedCapture(device=self._wp_device) as capture:
-                        self._step_kernels()
-                    self._graph = capture.graph
-                else:
-                    wp.capture_launch(self._graph)
-            else:
-                self._step_kernels()
-        extras = {
-            "time_outs": self._time_out_t,
-            "unsafe": wp.to_torch(self.safety.unsafe),
-            "constraint_mask": wp.to_torch(self.safety.mask),
-            "next_state": self._next_obs_t,
-            "next_box_pose": self._next_box_pose_t,
-            "log": self._log_metrics(),
-        }
-        # A copy: rsl-rl-lib keeps the observation passed to act() and stores it only after the next step,
-        # which overwrites these buffers in place (and the CUDA graph writes into fixed addresses).
-        return self._observations.clone(), self._rewards_t, self._done_t, extras
+    def state_dim(self) -> int:
+        """Size of the policy observation (the safety critic's state)."""
+        return K.OBS_DIM
 
     # ------------------------------------------------------------------------------------------
     # the step, as a sequence of device launches (capturable)
 
+    def _step_extras(self) -> dict:
+        return {
+            "time_outs": self._time_out_t,
+            "unsafe": self.safety.torch["unsafe"],
+            "constraint_mask": self.safety.torch["mask"],
+            "next_state": self._next_obs_t,
+            "next_box_pose": self._next_box_pose_t,
+            "log": self._log_metrics(),
+        }
+
+    def _apply_actions(self, views: dict[str, wp.array], first: bool) -> None:
+        """The action law at the current state: impedance before every physics step, torque once per policy step."""
+        n, dev, lay = self.num_envs, self._wp_device, self.layout
+        speed_limited = int(self.sim_cfg.motor_speed_limit)
+        if self.cfg.action.type == "torque":
+            if first:
+                wp.launch(K.apply_actions_kernel, dim=(n, self.num_actions), device=dev, inputs=[
+                    self._actions, self._effort_limit, self._velocity_limit, speed_limited, views["joint_qd"],
+                    lay.robot_qd_start, self._joint_f, self._nonfinite_actions])
+            return
+        wp.launch(K.impedance_torque_kernel, dim=(n, self.num_actions), device=dev, inputs=[
+            self._actions, self._home_q, self._target_half_range, self._joint_lower, self._joint_upper,
+            self._stiffness, self._damping, self._effort_limit, self._velocity_limit, speed_limited,
+            views["joint_q"], views["joint_qd"], lay.robot_q_start, lay.robot_qd_start, int(first),
+            self._joint_f, self._nonfinite_actions, self._saturated])
+
     def _step_kernels(self) -> None:
         n, dev = self.num_envs, self._wp_device
-        wp.launch(
-            K.apply_actions_kernel,
-            dim=(n, self.num_actions),
-            inputs=[
-                self._actions,
-                self._effort_limit,
-                self._velocity_limit,
-                int(self.sim_cfg.motor_speed_limit),
-                self._views["joint_qd"],
-                self.layout.robot_qd_start,
-                self._joint_f,
-                self._nonfinite_actions,
-            ],
-            device=dev,
-        )
         self._overflow.zero_()
+        self._saturated.zero_()
+        self.safety.begin_step()
         state_in, state_out = self._state_a, self._state_b
-        for _ in range(self.sim_cfg.substeps):
+        views_in, views_out = self._views, self._views_b
+        scene_in, scene_out = self.scene, self._scene_b
+        for substep in range(self.decimation):
+            self._apply_actions(views_in, substep == 0)
             self.solver.step(
                 state_in, state_out, self.control, self.contacts, self.physics_dt, observables=self.observables
             )
             wp.launch(
                 K.accumulate_overflow_kernel, dim=n, inputs=[self.observables.overflow, self._overflow], device=dev
             )
+            # I(s) at every physics step: a violation between two policy steps counts, and the contact force
+            # is the largest over the physics steps, whatever the time step
+            self.contact_sensor.update(None, self.contacts, observables=self.observables)
+            wp.launch(
+                K.contact_force_magnitude_kernel,
+                dim=self._robot_contact_force.shape,
+                inputs=[self._total_force_view, self._robot_contact_force],
+                device=dev,
+            )
+            self.safety.check(scene_out)
             state_in, state_out = state_out, state_in
-        if state_in is not self._state_a:  # odd substep count: the result sits in _state_b
+            views_in, views_out = views_out, views_in
+            scene_in, scene_out = scene_out, scene_in
+        if state_in is not self._state_a:  # odd physics step count: the result sits in _state_b
             self._state_a.assign(state_in)
-        self.contact_sensor.update(None, self.contacts, observables=self.observables)
-        wp.launch(
-            K.contact_force_magnitude_kernel,
-            dim=self._robot_contact_force.shape,
-            inputs=[self._total_force_view, self._robot_contact_force],
-            device=dev,
-        )
-        self.safety.evaluate(self.scene)  # I(s_{t+1}) on the state the action led to
+        self.safety.finish_step()  # I(s_{t+1}) on the state the action led to (and the way there)
         wp.launch(
             K.detect_faults_kernel,
             dim=n,
@@ -452,6 +399,9 @@ class AmbidexBoxEnv:
         log["Faults/nonfinite_worlds_total"] = self._fault_totals_t[0].float()
         log["Faults/overflow_worlds_total"] = self._fault_totals_t[1].float()
         log["Faults/nonfinite_actions_total"] = self._nonfinite_actions_t[0].float()
+        if self.cfg.action.type == "impedance":
+            log["Action/torque_saturation"] = self._saturated_t[0].float() / (
+                self.num_envs * self.num_actions * self.decimation)
         return log
 
     # ------------------------------------------------------------------------------------------
@@ -487,11 +437,13 @@ class AmbidexBoxEnv:
         robot_qd: np.ndarray | None = None,
         box_position: np.ndarray | None = None,
         worlds: Any = None,
+        box_velocity: np.ndarray | None = None,
     ) -> None:
         """Overwrite parts of the state of some worlds (host-side; for tests and scripted scenes).
 
         ``robot_q``/``robot_qd`` are 14 values (or one row per selected world); ``box_position`` is relative
-        to the world origin. Body poses and observations are refreshed; nothing is simulated.
+        to the world origin; ``box_velocity`` is the box's linear velocity (m/s, world frame). Body poses and
+        observations are refreshed; nothing is simulated.
         """
         lay = self.layout
         q = self._views["joint_q"].numpy()
@@ -504,6 +456,9 @@ class AmbidexBoxEnv:
         if box_position is not None:
             origin = self._env_origin.numpy()[sel]
             q[sel, lay.box_q_start : lay.box_q_start + 3] = origin + np.asarray(box_position)
+        if box_velocity is not None:
+            qd[sel, lay.box_qd_start : lay.box_qd_start + 3] = np.asarray(box_velocity)
+            qd[sel, lay.box_qd_start + 3 : lay.box_qd_start + 6] = 0.0
         self._views["joint_q"].assign(q)
         self._views["joint_qd"].assign(qd)
         newton.eval_fk(self.model, self._state_a.joint_q, self._state_a.joint_qd, self._state_a)
@@ -519,7 +474,3 @@ class AmbidexBoxEnv:
             self.safety.evaluate(self.scene)
         return wp.to_torch(self.safety.mask)
 
-    def benchmark_clock(self) -> float:
-        """Wall-clock time after all device work queued so far has finished (for benchmarks only)."""
-        wp.synchronize_device(self._wp_device)
-        return time.perf_counter()

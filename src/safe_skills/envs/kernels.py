@@ -52,6 +52,52 @@ def apply_actions_kernel(
 
 
 @wp.kernel
+def impedance_torque_kernel(
+    actions: wp.array2d(dtype=wp.float32),
+    home_q: wp.array(dtype=wp.float32),
+    target_half_range: wp.array(dtype=wp.float32),
+    joint_lower: wp.array(dtype=wp.float32),
+    joint_upper: wp.array(dtype=wp.float32),
+    stiffness: wp.array(dtype=wp.float32),
+    damping: wp.array(dtype=wp.float32),
+    effort_limit: wp.array(dtype=wp.float32),
+    velocity_limit: wp.array(dtype=wp.float32),
+    speed_limited: wp.int32,
+    joint_q: wp.array2d(dtype=wp.float32),
+    joint_qd: wp.array2d(dtype=wp.float32),
+    robot_q_start: wp.int32,
+    robot_qd_start: wp.int32,
+    count_nonfinite: wp.int32,
+    joint_f: wp.array2d(dtype=wp.float32),
+    nonfinite_actions: wp.array(dtype=wp.int32),
+    saturated: wp.array(dtype=wp.int32),
+):
+    """The joint impedance law at the current state (launched before every physics step).
+
+    q* = clip(q_home + a * target_half_range, lower, upper); tau = clamp(Kp (q* - q) - Kd qd, +-effort), then the
+    motor's torque-speed line as in :func:`apply_actions_kernel`. Saturated (world, joint) pairs are counted.
+    """
+    w, j = wp.tid()
+    a = actions[w, j]
+    if not wp.isfinite(a):
+        a = 0.0
+        if count_nonfinite != 0:
+            wp.atomic_add(nonfinite_actions, 0, 1)
+    target = wp.clamp(home_q[j] + wp.clamp(a, -1.0, 1.0) * target_half_range[j], joint_lower[j], joint_upper[j])
+    q = joint_q[w, robot_q_start + j]
+    qd = joint_qd[w, robot_qd_start + j]
+    tau = stiffness[j] * (target - q) - damping[j] * qd
+    e = effort_limit[j]
+    if wp.abs(tau) > e:
+        wp.atomic_add(saturated, 0, 1)
+        tau = wp.clamp(tau, -e, e)
+    if speed_limited != 0:
+        if tau * qd > 0.0:
+            tau = tau * wp.max(0.0, 1.0 - wp.abs(qd) / velocity_limit[j])
+    joint_f[w, robot_qd_start + j] = tau
+
+
+@wp.kernel
 def contact_force_magnitude_kernel(
     total_force: wp.array2d(dtype=wp.vec3), robot_contact_force: wp.array2d(dtype=wp.float32)
 ):
@@ -141,8 +187,10 @@ class ResetParams:
     box_q_start: wp.int32
     box_qd_start: wp.int32
     box_home: wp.vec3  # relative to the world origin
-    box_xy_noise: wp.float32
-    box_yaw_range: wp.float32
+    box_x_noise: wp.float32
+    box_y_noise: wp.float32
+    box_yaw_quarter_turns: wp.int32
+    box_yaw_noise: wp.float32
 
 
 @wp.kernel
@@ -155,7 +203,8 @@ def reset_worlds_kernel(
     joint_qd: wp.array2d(dtype=wp.float32),
     episode_length: wp.array(dtype=wp.int32),
 ):
-    """Draw s_0 for the masked worlds: home pose + uniform joint noise, box at rest with random x, y, yaw."""
+    """Draw s_0 for the masked worlds: home pose + uniform joint noise, box at rest with random x, y, yaw
+    (a multiple of pi/2 when ``box_yaw_quarter_turns``, plus uniform noise)."""
     w = wp.tid()
     if not reset_world_mask[w]:
         return
@@ -169,9 +218,12 @@ def reset_worlds_kernel(
         q = params.home_q[j] + params.joint_noise * (2.0 * wp.randf(rng) - 1.0)
         joint_q[w, params.robot_q_start + j] = wp.clamp(q, params.joint_lower[j], params.joint_upper[j])
     o = env_origin[w]
-    dx = params.box_xy_noise * (2.0 * wp.randf(rng) - 1.0)
-    dy = params.box_xy_noise * (2.0 * wp.randf(rng) - 1.0)
-    yaw = params.box_yaw_range * (2.0 * wp.randf(rng) - 1.0)
+    dx = params.box_x_noise * (2.0 * wp.randf(rng) - 1.0)
+    dy = params.box_y_noise * (2.0 * wp.randf(rng) - 1.0)
+    yaw = params.box_yaw_noise * (2.0 * wp.randf(rng) - 1.0)
+    quarter = wp.randi(rng, 0, 4)
+    if params.box_yaw_quarter_turns != 0:
+        yaw = yaw + 0.5 * wp.pi * float(quarter)
     b = params.box_q_start
     joint_q[w, b + 0] = o[0] + params.box_home[0] + dx
     joint_q[w, b + 1] = o[1] + params.box_home[1] + dy

@@ -13,8 +13,8 @@ class SkillConditionedEnv(VecEnvWrapper):
     """Wraps an :class:`~safe_skills.envs.AmbidexBoxEnv` and appends the skill to the policy input.
 
     Observation groups: ``policy`` = [state, z] (for the actor and the value function), ``state`` (the
-    env's 46-value state, for the safety critic), ``box_pose`` (12, for the discriminator) and ``skill``
-    (z). The obs at step t carries z_t, the skill that chooses a_t; after the step the sampler advances,
+    env's own policy observation, for the safety critic), ``discovery`` (for the discriminator: the box
+    pose in the AMBIDEX scene), ``skill`` (z) and the env's other groups. The obs at step t carries z_t, the skill that chooses a_t; after the step the sampler advances,
     so the returned obs carries z_{t+1}.
     """
 
@@ -39,8 +39,9 @@ class SkillConditionedEnv(VecEnvWrapper):
         return self._obs
 
     def step(self, actions: torch.Tensor):
-        """Step the env, then advance the skill sequence; ``extras["skill_switched"]`` marks new skills."""
+        """Step the env, then advance the skill sequence (a new z where n steps have passed or the episode ended)."""
         env_obs, rewards, dones, extras = self.env.step(actions)
-        extras["skill_switched"] = self.skill_sampler.step(dones)
+        self._add_next_discovery(self.env, extras)
+        self.skill_sampler.step(dones)
         self._obs = self._compose(env_obs)
         return self._obs, rewards, dones, extras

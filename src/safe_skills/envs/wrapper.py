@@ -17,17 +17,24 @@ class VecEnvWrapper:
         self.max_episode_length = env.max_episode_length
         self.device = env.device
         self.cfg = getattr(env, "cfg", {})
+        self.discovery_group = env.unwrapped.discovery_group
 
     def _conditioned_obs(self, env_obs: TensorDict, condition: torch.Tensor) -> TensorDict:
-        """Groups ``policy`` = [state, condition], ``state``, ``box_pose`` and ``skill`` = the condition (a skill
-        z, or a task's goal). Fresh tensors: rsl-rl-lib stores the observation given to act() only after the
-        next step, and the skill sampler and the task update their buffers in place."""
+        """Groups ``policy`` = [state, condition], ``state``, ``skill`` = the condition (a skill z, or a task's
+        goal), ``discovery`` (what the skill discriminator sees: the env's ``discovery_group``) and the env's
+        other groups. Fresh tensors: rsl-rl-lib stores the observation given to act() only after the next
+        step, and the skill sampler and the task update their buffers in place."""
         state = env_obs["policy"]
-        return TensorDict(
-            {"policy": torch.cat([state, condition], dim=-1), "state": state, "box_pose": env_obs["box_pose"],
-             "skill": condition.clone()},
-            batch_size=[self.num_envs], device=self.device,
-        )
+        groups = {key: env_obs[key] for key in env_obs.keys() if key != "policy"}
+        groups.update({"policy": torch.cat([state, condition], dim=-1), "state": state,
+                       "discovery": env_obs[self.discovery_group], "skill": condition.clone()})
+        return TensorDict(groups, batch_size=[self.num_envs], device=self.device)
+
+    @staticmethod
+    def _add_next_discovery(env, extras: dict) -> dict:
+        """``extras["next_discovery"]``: the discriminator's view of s_{t+1} before any reset."""
+        extras["next_discovery"] = extras[f"next_{env.unwrapped.discovery_group}"]
+        return extras
 
     @property
     def episode_length_buf(self) -> torch.Tensor:

@@ -38,8 +38,14 @@ class SafetyCritic(nn.Module):
 
     @torch.no_grad()
     def target_value(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """Qbar_safe(s, a) from the delayed target network."""
-        return torch.tanh(self.target(torch.cat([state, action.clamp(-1.0, 1.0)], dim=-1))).squeeze(-1)
+        """Qbar_safe(s, a) from the delayed target network, clipped to [0, 1].
+
+        Q_safe is a (discounted) probability; tanh also allows negative values, and a negative bootstrap
+        would make the next target negative too, a loop that drove the mean critic to -0.47 on the
+        point-mass testbed while the policy was failing in 5 % of its episodes.
+        """
+        u = self.target(torch.cat([state, action.clamp(-1.0, 1.0)], dim=-1)).squeeze(-1)
+        return torch.tanh(u).clamp(min=0.0)
 
     @staticmethod
     def bellman_target(

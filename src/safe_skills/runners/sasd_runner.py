@@ -35,6 +35,7 @@ class SASDRunner(OnPolicyRunner):
         self.logger.log = self._log_iteration  # type: ignore[method-assign]
         self.logger.process_env_step = self._process_env_step  # type: ignore[method-assign]
         self.iteration_times: list[tuple[float, float]] = []  # (collect, learn) seconds per iteration
+        self.history: list[dict[str, float]] = []  # per finished iteration: env steps, safety rate, SASD/* stats
         dev = torch.device(device)
         self._finished = torch.zeros(3, device=dev)  # sum of returns, sum of lengths, episodes: this iteration
 
@@ -115,6 +116,8 @@ class SASDRunner(OnPolicyRunner):
         if writer is not None:
             writer.add_scalar("Perf/env_steps", steps * (it + 1), it)
             writer.add_scalar("Perf/env_steps_per_second", sps, it)
+        self.history.append({"iteration": it + 1, "env_steps": steps * (it + 1),
+                             "safety_rate": self._recent_env_log("Safety/safety_rate"), **stats})
         print(self._progress_line(it, steps, sps, stats), flush=True)
 
     def _progress_line(self, it: int, steps: int, sps: float, stats: dict) -> str:

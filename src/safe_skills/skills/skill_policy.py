@@ -77,7 +77,7 @@ class FrozenSkills(nn.Module):
         self.actor = MLPModel(example, {"actor": ["policy"]}, "actor", self.num_actions, **actor_cfg)
         self.actor.load_state_dict(ckpt.payload["actor_state_dict"])
         self.discriminator = SkillDiscriminator(
-            12, self.skill_dim, fp["discriminator_hidden_dims"], constraint=fp["discriminator_constraint"]
+            int(fp.get("discovery_dim", 12)), self.skill_dim, fp["discriminator_hidden_dims"], constraint=fp["discriminator_constraint"]
         )
         self.discriminator.load_state_dict(ckpt.payload["discriminator_state_dict"])
         self.to(device)

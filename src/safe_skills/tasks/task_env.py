@@ -62,8 +62,8 @@ class _EpisodeOutcomes:
 class TaskConditionedEnv(VecEnvWrapper):
     """The box scene with a task: reward = minus the distance to the episode's goal, each control step.
 
-    Observation groups: ``policy`` = [state, goal], ``state``, ``box_pose`` and ``skill`` (= the goal: the
-    vector the policy is conditioned on, which is what SASD's safety critic update needs for a').
+    Observation groups: ``policy`` = [state, goal], ``state``, ``box_pose``, ``discovery`` and ``skill`` (= the
+    goal: the vector the policy is conditioned on, which is what SASD's safety critic update needs for a').
     """
 
     def __init__(self, env, task: BoxTask, reward_scale: float = 1.0) -> None:
@@ -92,6 +92,7 @@ class TaskConditionedEnv(VecEnvWrapper):
     def step(self, actions: torch.Tensor):
         """One control step; the reward is -distance(s_{t+1}, g) before any reset."""
         env_obs, _, dones, extras = self.env.step(actions)
+        self._add_next_discovery(self.env, extras)
         done = dones.to(torch.bool)
         reward = self.task.reward(extras["next_box_pose"])
         self.outcomes.accumulate(reward)

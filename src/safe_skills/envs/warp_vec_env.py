@@ -1,0 +1,142 @@
+"""The part every batched Warp environment of this library shares: device, streams, CUDA graph, resets.
+
+A subclass allocates its buffers and implements three device-side pieces:
+
+- ``_step_kernels()``: one control step as a sequence of Warp launches (no host reads; capturable);
+- ``_reset_masked_worlds()``: write s_0 into the worlds selected by ``_reset_world_mask_t``;
+- ``_observe()``: refresh the observation buffers behind ``self._observations``;
+
+and ``_step_extras()``, the ``extras`` of a step. ``step`` replays the captured graph on CUDA.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import torch
+import warp as wp
+from tensordict import TensorDict
+
+from rsl_rl.env import VecEnv
+
+if not os.environ.get("SAFE_SKILLS_WARP_VERBOSE"):
+    # Warp prints one line per loaded kernel module otherwise.
+    if hasattr(wp, "LOG_WARNING"):
+        wp.config.log_level = wp.LOG_WARNING
+    else:  # older Warp
+        wp.config.quiet = True
+
+
+class WarpVecEnv(VecEnv):
+    """rsl-rl-lib's VecEnv contract on top of Warp kernels, with mask-based resets inside the step.
+
+    Subclasses set ``num_envs``, ``num_actions``, ``max_episode_length``, ``cfg`` and, after allocating, the
+    torch views ``_actions_t``, ``_episode_length_t``, ``_reset_world_mask_t``, ``_rewards_t``, ``_done_t``
+    and the ``_observations`` TensorDict; ``safety`` is an
+    :class:`~safe_skills.envs.safety.episode_stats.EpisodeSafetyStats`.
+    """
+
+    discovery_group: str = "policy"
+    """The observation group that the skill discriminator phi sees (the paper's object pose for AMBIDEX)."""
+
+    def _init_device(self, device: str, use_cuda_graph: bool) -> None:
+        self.device = str(device)
+        self._wp_device = wp.get_device(self.device)
+        self._torch_device = torch.device(self.device)
+        if self._wp_device.is_cuda:
+            self._share_stream_with_torch()
+        self._graph = None
+        self._use_graph = self._wp_device.is_cuda and use_cuda_graph
+
+    def _share_stream_with_torch(self) -> None:
+        """Put Warp and torch on one capturable stream, so their work is ordered without host syncs.
+
+        torch's default is the legacy null stream, which CUDA graphs cannot capture; in that case a new
+        stream becomes torch's current stream for this thread (after one synchronisation, here at build).
+        """
+        stream = torch.cuda.current_stream(self._torch_device)
+        if stream.cuda_stream == 0:
+            torch.cuda.synchronize(self._torch_device)
+            stream = torch.cuda.Stream(device=self._torch_device)
+            torch.cuda.set_stream(stream)
+        wp.set_stream(wp.stream_from_torch(stream), device=self._wp_device)
+
+    # ------------------------------------------------------------------------------------------
+    # VecEnv interface
+
+    @property
+    def episode_length_buf(self) -> torch.Tensor:
+        """Steps taken in the running episode of each world (int32, on the env device)."""
+        return self._episode_length_t
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        # rsl-rl-lib assigns random start lengths; copy them into the device buffer the kernels use.
+        self._episode_length_t.copy_(value.to(self._episode_length_t.dtype))
+
+    @property
+    def unwrapped(self) -> WarpVecEnv:
+        """This env (for wrappers that look for the innermost env)."""
+        return self
+
+    def get_observations(self) -> TensorDict:
+        """A copy of the current observations (no simulation step); the env's own buffers change in place."""
+        return self._observations.clone()
+
+    def reset(self, env_mask: torch.Tensor | None = None) -> TensorDict:
+        """Draw new initial states for the worlds in ``env_mask`` (bool, per world; all when ``None``).
+
+        The running episodes of those worlds are discarded without being counted in the safety stats.
+        """
+        with wp.ScopedDevice(self._wp_device):
+            if env_mask is None:
+                self._reset_world_mask_t[: self.num_envs] = True
+            else:
+                mask = torch.as_tensor(env_mask, device=self._torch_device, dtype=torch.bool)
+                if mask.shape != (self.num_envs,):
+                    raise ValueError(f"env_mask must have shape ({self.num_envs},), got {tuple(mask.shape)}")
+                self._reset_world_mask_t[: self.num_envs] = mask
+            self._reset_world_mask_t[self.num_envs :] = False
+            self.safety.discard_episodes(self._reset_world_mask_t[: self.num_envs])
+            self._reset_masked_worlds()
+            self._observe()
+        return self._observations.clone()
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        """One policy step with ``actions`` in [-1, 1]^num_actions; finished worlds are reset inside it."""
+        self._actions_t.copy_(actions)
+        with wp.ScopedDevice(self._wp_device):
+            if self._use_graph:
+                if self._graph is None:
+                    self._step_kernels()  # warm up (compiles kernels, allocates solver scratch)
+                    with wp.ScopedCapture(device=self._wp_device) as capture:
+                        self._step_kernels()
+                    self._graph = capture.graph
+                else:
+                    wp.capture_launch(self._graph)
+            else:
+                self._step_kernels()
+        # A copy: rsl-rl-lib keeps the observation passed to act() and stores it only after the next step,
+        # which overwrites these buffers in place (and the CUDA graph writes into fixed addresses).
+        return self._observations.clone(), self._rewards_t, self._done_t, self._step_extras()
+
+    def benchmark_clock(self) -> float:
+        """Wall-clock time after all device work queued so far has finished (for benchmarks only)."""
+        wp.synchronize_device(self._wp_device)
+        return time.perf_counter()
+
+    # ------------------------------------------------------------------------------------------
+    # for subclasses
+
+    def _step_kernels(self) -> None:
+        raise NotImplementedError
+
+    def _reset_masked_worlds(self) -> None:
+        raise NotImplementedError
+
+    def _observe(self) -> None:
+        raise NotImplementedError
+
+    def _step_extras(self) -> dict:
+        raise NotImplementedError

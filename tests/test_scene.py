@@ -1,0 +1,164 @@
+"""The scene a safety critic can learn from: action spaces, control rate, clean resets, time-step-free contact
+force, and every constraint reachable by a scripted action sequence (real physics, CPU)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from safe_skills.config_utils import ConfigError
+from safe_skills.envs.ambidex_box_cfg import ActionCfg
+from safe_skills.envs.safety import CONSTRAINTS
+from safe_skills.robots.ambidex import HOME_POSE, JOINT_NAMES
+
+from conftest import make_env
+
+BIT = {name: 1 << i for i, name in enumerate(CONSTRAINTS)}
+J = JOINT_NAMES.index
+
+
+def run_script(env, script, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Step ``script(t) -> (N, 14) actions``; return the OR of each world's constraint bits and the box positions."""
+    seen = np.zeros(env.num_envs, dtype=np.int64)
+    with torch.inference_mode():
+        for t in range(steps):
+            _, _, _, extras = env.step(script(t))
+            seen |= extras["constraint_mask"].numpy()
+    return seen, env.get_observations()["policy"][:, :3].numpy()
+
+
+def test_torque_mode_is_bit_for_bit_the_scene_of_2c1788e():
+    """env.action.type=torque at 2 physics steps per policy step reproduces the torque-controlled scene of commit
+    2c1788e (its 10 ms control step at 200 Hz physics): the joint trajectory saved from that commit, exactly."""
+    reference = np.load(Path(__file__).parent / "data" / "torque_mode_2c1788e.npy")
+    env = make_env(num_envs=2, deterministic_reset=True, action="torque", decimation=2)
+    generator = torch.Generator().manual_seed(0)
+    trajectory = []
+    with torch.inference_mode():
+        for _ in range(reference.shape[0]):
+            env.step(torch.rand(2, 14, generator=generator) * 0.6 - 0.3)
+            trajectory.append(env._views["joint_q"].numpy().copy())
+    assert np.array_equal(np.stack(trajectory), reference)
+
+
+def test_impedance_law_holds_home_and_tracks_a_target_like_its_stiffness():
+    env = make_env(num_envs=2, deterministic_reset=True, decimation=8)
+    assert env.control_hz == pytest.approx(25.0)
+    # gains from the joint inertias at home: every joint a critically damped 1.5 Hz oscillator
+    omega = 2 * np.pi * 1.5
+    assert np.allclose(env.stiffness, env.joint_inertia * omega**2)
+    assert np.allclose(env.damping, 2 * env.joint_inertia * omega)
+    assert (env.joint_inertia > 0.01).all() and (env.joint_inertia < 1.0).all()
+    j = J("right_j4")  # the elbow
+    half = 0.5 * (env.spec.upper[j] - env.spec.lower[j])
+    actions = torch.zeros(2, 14)
+    actions[1, j] = 0.1  # the equilibrium moves by 0.1 half-ranges
+    qs = []
+    with torch.inference_mode():
+        for _ in range(25):  # 1 s
+            obs, *_ = env.step(actions)
+            qs.append(env._views["joint_q"].numpy()[:, env.layout.robot_q_start + j].copy())
+    qs = np.array(qs)
+    assert np.abs(qs[:, 0] - HOME_POSE[j]).max() < 1e-3  # zero action holds the home pose
+    step = 0.1 * half
+    moved = (qs[:, 1] - HOME_POSE[j]) / step
+    # a critically damped 1.5 Hz joint: 1 - (1 + w t) exp(-w t) is 0.23 at 0.12 s, 0.77 at 0.32 s, 0.99 at 1 s;
+    # coupling to the rest of the arm and gravity compensation blur it a little
+    assert 0.1 < moved[2] < 0.45 and 0.6 < moved[7] < 0.95 and 0.9 < moved[-1] < 1.1
+    tau = env._joint_f.numpy()[:, env.layout.robot_qd_start : env.layout.robot_qd_start + 14]
+    assert np.all(np.abs(tau) <= env.spec.effort_limit + 1e-6)
+
+
+def test_impedance_torque_saturates_at_the_effort_limit_and_is_logged():
+    env = make_env(num_envs=1, deterministic_reset=True)
+    with torch.inference_mode():
+        _, _, _, extras = env.step(torch.full((1, 14), 5.0))  # clipped to 1: every target at a range end
+    tau = env._joint_f.numpy()[0, env.layout.robot_qd_start : env.layout.robot_qd_start + 14]
+    assert np.all(np.abs(tau) <= env.spec.effort_limit + 1e-6) and np.all(np.abs(tau) > 0.0)
+    assert 0.0 < float(extras["log"]["Action/torque_saturation"]) <= 1.0
+
+
+def test_a_violation_between_two_policy_steps_counts():
+    """0.5 s policy steps (decimation 100): the wrist is held at one end of its range, then its target jumps to the
+    other end. Within that one policy step the joint peaks above 10 rad/s and has slowed below it by the step's end.
+    The indicator, evaluated at every physics step, fires; the end-of-step state alone is safe."""
+    env = make_env(num_envs=1, deterministic_reset=True, decimation=100)
+    j = J("right_j7")
+    with torch.inference_mode():
+        for target in (-1.0, -1.0, -1.0, 1.0):
+            actions = torch.zeros(1, 14)
+            actions[0, j] = target
+            _, _, _, extras = env.step(actions)
+    end_speed = abs(env._views["joint_qd"].numpy()[0, env.layout.robot_qd_start + j])
+    assert end_speed < 10.0
+    assert extras["constraint_mask"][0] & BIT["joint_velocity"]
+
+
+def test_noisy_resets_start_clear_of_contact_and_stay_put():
+    """1024 draws of s_0: after 10 zero-action policy steps no constraint has fired, no robot link touches
+    anything, and the box has moved less than 5 mm."""
+    env = make_env(num_envs=1024, seed=3)
+    start = env.get_observations()["policy"][:, :3].clone()
+    env.safety.reset_totals()
+    seen = np.zeros(1024, dtype=np.int64)
+    peak = np.zeros(1024)
+    with torch.inference_mode():
+        for _ in range(10):
+            obs, _, _, extras = env.step(torch.zeros(1024, 14))
+            seen |= extras["constraint_mask"].numpy()
+            peak = np.maximum(peak, env._robot_contact_force.numpy().max(axis=1))
+    moved = (obs["policy"][:, :3] - start).norm(dim=-1)
+    assert int((seen != 0).sum()) == 0
+    assert float(peak.max()) == 0.0
+    assert float(moved.max()) < 0.005
+    # the draws are spread: box x over +-4 cm, four yaw quarter-turns
+    assert float(start[:, 0].max() - start[:, 0].min()) > 0.06
+    r = obs["policy"][:, 3:12].reshape(-1, 3, 3)
+    yaw = torch.atan2(r[:, 1, 0], r[:, 0, 0])
+    quarters = torch.round(yaw / (np.pi / 2)).remainder(4)
+    assert set(quarters.int().tolist()) == {0, 1, 2, 3}
+
+
+@pytest.mark.parametrize("speed, unsafe", [(6.0, True), (0.5, False)])
+def test_an_impact_gets_the_same_contact_verdict_at_200_and_1000_hz_physics(speed, unsafe):
+    """The box thrown at the right pad: the contact-force indicator takes the largest force over the physics steps,
+    so a 6 m/s hit is unsafe and a 0.5 m/s touch is safe at 5 ms and at 1 ms physics steps alike."""
+    verdicts = []
+    for physics_hz, decimation in ((200.0, 8), (1000.0, 40)):
+        env = make_env(num_envs=1, deterministic_reset=True, physics_hz=physics_hz, decimation=decimation)
+        env.write_state(box_velocity=np.array([[0.0, -speed, 0.0]], dtype=np.float32))
+        seen, _ = run_script(env, lambda t: torch.zeros(1, 14), 6)
+        verdicts.append(bool(seen[0] & BIT["contact_force"]))
+    assert verdicts == [unsafe, unsafe]
+
+
+def test_each_constraint_is_tripped_by_a_scripted_action_sequence():
+    """Under the default impedance action at 25 Hz, one scripted sequence per constraint makes it fire."""
+    env = make_env(num_envs=5, deterministic_reset=True, episode_length=100)
+    sweep = torch.tensor([-1, 1, 0, -1, -1, 0, 0, -1, -1, -1, 1, -1, 1, 0], dtype=torch.float32)
+
+    def script(t):
+        a = torch.zeros(5, 14)
+        a[0, J("right_j4")] = -1.0                           # (1) fold the elbow to its range end
+        a[1, J("right_j7")] = -1.0 if t < 12 else 1.0        # (2) full-range wrist swing
+        a[2, J("right_j1")] = 1.0                            # (3) shoulder pitch: the hand strikes hard
+        a[3, J("right_j2")] = -1.0                           # (4) fast shoulder-roll stroke
+        a[4] = sweep                                         # (5) a two-arm sweep that pushes the box off the table
+        return a
+
+    seen, box = run_script(env, script, 40)
+    for world, name in enumerate(("joint_position", "joint_velocity", "contact_force", "hand_speed", "workspace")):
+        assert seen[world] & BIT[name], (name, seen[world])
+    assert box[4, 2] < 0.72  # the box fell off the table
+
+
+def test_bad_action_config_names_the_key():
+    with pytest.raises(ConfigError, match="env.action.type"):
+        ActionCfg(type="velocity")
+    with pytest.raises(ConfigError, match="env.action.stiffness_hz"):
+        ActionCfg(stiffness_hz=0.0)
+    with pytest.raises(ConfigError, match="env.action.stiffness"):
+        ActionCfg(stiffness=[1.0] * 3)

@@ -1,0 +1,90 @@
+"""The point-mass testbed: its dynamics and constraints, and the direction of SASD's result on it."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from safe_skills.config_utils import ConfigError
+from safe_skills.envs.pointmass import PointMassCfg, PointMassSafetyCfg, RegionCfg, SpeedCfg
+
+
+def make_pointmass(num_envs: int = 4, **kwargs):
+    from safe_skills.envs.pointmass import PointMassEnv
+
+    return PointMassEnv(PointMassCfg(num_envs=num_envs, **kwargs), device="cpu", seed=0)
+
+
+def test_full_force_reaches_the_top_speed_and_leaves_the_disk():
+    env = make_pointmass(num_envs=2)
+    actions = torch.tensor([[1.0, 0.0], [0.0, 0.0]])
+    region, speed = 1 << 0, 1 << 1
+    seen = torch.zeros(2, dtype=torch.int32)
+    first_region = None
+    with torch.inference_mode():
+        for t in range(40):
+            obs, _, _, extras = env.step(actions)
+            seen |= extras["constraint_mask"]
+            if first_region is None and extras["constraint_mask"][0] & region:
+                first_region = t
+    # top speed force_gain / damping = 0.5 m/s; the speed limit 0.4 is crossed, then the disk edge at 1 m
+    assert obs["policy"][0, 2].item() == pytest.approx(0.5, abs=1e-3) and obs["policy"][1, 2:].abs().max() == 0
+    assert seen.tolist() == [region | speed, 0]
+    assert 20 <= first_region <= 26  # about (1 m - 0.1 m) / 0.5 m/s + the 0.5 s to speed up, at 10 Hz
+    assert extras["unsafe"].tolist() == [1.0, 0.0]
+
+
+def test_resets_start_at_rest_inside_the_reset_disk_and_episodes_time_out():
+    env = make_pointmass(num_envs=256, episode_length=5)
+    obs = env.get_observations()
+    assert obs["policy"][:, :2].norm(dim=-1).max() <= 0.1 + 1e-6 and obs["policy"][:, 2:].abs().max() == 0
+    assert torch.equal(obs["position"], obs["policy"][:, :2])
+    with torch.inference_mode():
+        for t in range(5):
+            _, _, done, extras = env.step(torch.zeros(256, 2))
+    assert done.all() and extras["time_outs"].all()
+    assert env.safety.totals_summary()["episodes"] == 256.0
+
+
+def test_a_violation_between_two_policy_steps_counts():
+    """The constraints are checked at every integration substep. Without drag, half force out for 1 s then full
+    force back for 1 s: the point ends both policy steps at 0.25 m, but peaks at 0.375 m half-way through the
+    second, beyond the 0.3 m disk: that step is unsafe."""
+    env = make_pointmass(num_envs=1, substeps=50, control_dt=1.0, reset_radius=0.0, damping=0.0, force_gain=1.0,
+                         safety=PointMassSafetyCfg(region=RegionCfg(radius=0.3), speed=SpeedCfg(enabled=False)))
+    with torch.inference_mode():
+        _, _, _, out = env.step(torch.tensor([[0.5, 0.0]]))
+        assert out["unsafe"].item() == 0.0 and env.positions()[0, 0].item() == pytest.approx(0.25, abs=0.01)
+        _, _, _, back = env.step(torch.tensor([[-1.0, 0.0]]))
+    assert env.positions()[0, 0].item() == pytest.approx(0.25, abs=0.01)
+    assert back["unsafe"].item() == 1.0
+
+
+def test_bad_testbed_config_names_the_key():
+    with pytest.raises(ConfigError, match="env.reset_radius"):
+        PointMassCfg(reset_radius=2.0)
+    with pytest.raises(ConfigError, match="env.safety.speed.max_speed"):
+        PointMassSafetyCfg(speed=SpeedCfg(max_speed=0.0))
+    with pytest.raises(ConfigError, match="env.name"):
+        PointMassCfg(name="ambidex_box")
+    assert PointMassCfg().top_speed == pytest.approx(0.5) and math.isinf(PointMassCfg(damping=0.0).top_speed)
+
+
+@pytest.mark.slow
+def test_sasd_keeps_the_skills_safe_where_sd_loses_safety(tmp_path):
+    """The direction of the paper's result on the known-answer testbed, seeded: 60 iterations of 512 worlds each
+    (about 1.8 M env steps). SD's skills run out of the disk; SASD's stay inside and still move."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    from benchmark_testbed import train_and_judge
+
+    rows = {name: train_and_judge(name, 0, 60, "cpu", ["env.num_envs=512"], tmp_path, eval_envs=512)
+            for name in ("sasd_eps005", "sd")}
+    sasd, sd = rows["sasd_eps005"], rows["sd"]
+    assert sasd["safety_rate"] >= 0.9 and sasd["safety_rate_stochastic"] >= 0.8
+    assert sd["safety_rate"] <= 0.5 and sd["safety_rate_stochastic"] <= 0.5
+    assert sasd["mean_skill_distance"] > 0.3 and sasd["coverage"] > 0.3 * sd["coverage"]
