@@ -2,55 +2,90 @@
 
 from __future__ import annotations
 
+import math
 import os
-import time
 from pathlib import Path
 
 import torch
 
 from rsl_rl.runners import OnPolicyRunner
-from safe_skills.runners.checkpoints import check_fingerprint, load_checkpoint, save_checkpoint
+from safe_skills.runners.checkpoints import (check_fingerprint, load_checkpoint, point_latest, prune_checkpoints,
+                                             save_checkpoint)
+from safe_skills.runners.progress import Field, TrainingProgress, format_number, hidden_output
+from safe_skills.runners.run_logger import RunLogger
 
 
 class SASDRunner(OnPolicyRunner):
     """Runs Algorithm 1 through rsl-rl-lib's learning loop.
 
-    Checkpoints go to ``<run_dir>/checkpoints/model_<iteration>.pt`` and ``latest.pt``; each holds the
-    networks, optimisers, lambda, observation normalisers, the skill sampler and the number of finished
-    iterations, a fingerprint of the settings that must match on resume, the resolved run config and the
-    model settings (so `safe-skills eval` and `safe-skills hrl` can rebuild the skill policy).
+    Iterations count from 1: after ``k`` finished iterations, the console says ``iteration k/N``,
+    TensorBoard holds step ``k`` and the checkpoint is ``<run_dir>/checkpoints/model_<k>.pt``, written every
+    ``save_interval`` iterations and at the end; ``latest.pt`` is the newest, and only the newest
+    ``keep_checkpoints`` numbered files are kept (all when ``None``). A checkpoint holds the networks,
+    optimisers, lambda, observation normalisers, the skill sampler and the number of finished iterations,
+    a fingerprint of the settings that must match on resume, the resolved run config and the model
+    settings (so `safe-skills eval` and `safe-skills hrl` can rebuild the skill policy).
+
+    The console shows one progress line (see :class:`TrainingProgress`); rsl-rl-lib's own block per
+    iteration and its model dumps only when ``verbose``.
     """
 
+    tag = "[train]"
+
     def __init__(self, env, train_cfg: dict, run_dir: Path, device: str, fingerprint: dict, skill_sampler=None,
-                 run_config: dict | None = None):
+                 run_config: dict | None = None, verbose: bool = False, summary_every: int | None = None,
+                 keep_checkpoints: int | None = None):
         self.run_dir = Path(run_dir)
         self.fingerprint = fingerprint
         self.run_config = run_config or {}
         self.train_cfg_for_models = {k: train_cfg[k] for k in ("actor", "critic", "obs_groups")}
         self.skill_sampler = skill_sampler
+        self.verbose = bool(verbose)
+        self.summary_every = summary_every
+        self.keep_checkpoints = keep_checkpoints
         self.completed_iterations = 0
         self._total_iterations = 0
-        super().__init__(env, train_cfg, log_dir=str(self.run_dir), device=device)
-        self._rsl_log = self.logger.log
-        self.logger.log = self._log_iteration  # type: ignore[method-assign]
-        self.logger.process_env_step = self._process_env_step  # type: ignore[method-assign]
+        self._saved_iteration: int | None = None
+        self._learning = False
+        self.progress: TrainingProgress | None = None
+        self.last_stats: dict[str, float] = {}
+        self.last_checkpoint: Path | None = None
+        self.interrupted_checkpoint: Path | None = None
+        self.env_steps_this_run = 0
+        with hidden_output(not self.verbose):  # the library prints observation sets and model dumps
+            super().__init__(env, train_cfg, log_dir=str(self.run_dir), device=device)
+        self.logger = RunLogger(
+            log_dir=str(self.run_dir), cfg=self.cfg, env_cfg=self.env.cfg, num_envs=self.env.num_envs,
+            is_distributed=self.is_distributed, gpu_world_size=self.gpu_world_size,
+            gpu_global_rank=self.gpu_global_rank, device=self.device, verbose=self.verbose,
+            on_iteration=self._after_iteration,
+        )
         self.iteration_times: list[tuple[float, float]] = []  # (collect, learn) seconds per iteration
-        dev = torch.device(device)
-        self._finished = torch.zeros(3, device=dev)  # sum of returns, sum of lengths, episodes: this iteration
 
     # ------------------------------------------------------------------------------------------
+    @property
+    def env_steps_per_iteration(self) -> int:
+        """Env (control) steps of one iteration over all worlds and ranks; an HRL action lasts
+        ``steps_per_skill`` control steps."""
+        return (self.cfg["num_steps_per_env"] * self.env.num_envs * getattr(self.env, "steps_per_skill", 1)
+                * self.gpu_world_size)
+
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = True) -> None:
-        """Train for ``num_learning_iterations`` more iterations; Ctrl-C saves a checkpoint, then re-raises."""
+        """Train for ``num_learning_iterations`` more iterations; Ctrl-C saves ``interrupted.pt``, then re-raises."""
         self._total_iterations = self.completed_iterations + num_learning_iterations
-        self._t_start = time.perf_counter()
-        self._steps_start = 0
+        self.progress = TrainingProgress(self.tag, self.completed_iterations, self._total_iterations,
+                                         self.summary_every, live=False if self.verbose else None)
+        self._learning = True
         try:
             super().learn(num_learning_iterations, init_at_random_ep_len=init_at_random_ep_len)
         except KeyboardInterrupt:
-            if self.is_main_rank:
-                path = self.save_named("interrupted.pt")
-                print(f"\n[train] interrupted: saved {path} after {self.completed_iterations} iterations", flush=True)
+            self.progress.close()
+            if self.is_main_rank and self.completed_iterations > 0:
+                self.interrupted_checkpoint = self.save_named("interrupted.pt")
             raise
+        finally:
+            self._learning = False
+            self.progress.close()
 
     def _configure_multi_gpu(self) -> None:
         """rsl-rl-lib's multi-GPU set-up (NCCL, one GPU per rank); on the CPU, the same through gloo."""
@@ -71,76 +106,76 @@ class SASDRunner(OnPolicyRunner):
         """True on the process that logs and writes checkpoints (rank 0, or the only one)."""
         return getattr(self, "gpu_global_rank", 0) == 0
 
-    def _process_env_step(self, rewards, dones, extras, intrinsic_rewards=None) -> None:
-        """rsl-rl-lib's per-step episode bookkeeping without host synchronisation.
+    # ------------------------------------------------------------------------------------------
+    # once per iteration (called by the logger)
 
-        The library's logger reads finished episodes back to the host every step; here they are summed on
-        the device and handed to its reward/length buffers once per iteration, as one mean each.
-        """
-        lg = self.logger
-        if lg.writer is None:
-            return
-        if "log" in extras:
-            lg.ep_extras.append(extras["log"])
-        lg.cur_reward_sum += rewards
-        lg.cur_episode_length += 1
-        done = dones > 0
-        self._finished[0] += (lg.cur_reward_sum * done).sum()
-        self._finished[1] += (lg.cur_episode_length * done).sum()
-        self._finished[2] += done.sum()
-        lg.cur_reward_sum.masked_fill_(done, 0.0)
-        lg.cur_episode_length.masked_fill_(done, 0.0)
-
-    def _log_iteration(self, **kwargs) -> None:
-        it = kwargs["it"]
-        self.completed_iterations = it + 1
-        self.iteration_times.append((kwargs["collect_time"], kwargs["learn_time"]))
+    def _after_iteration(self, log: dict) -> None:
+        """Count the iteration, log SASD's scalars, update the progress line, save on schedule."""
+        self.completed_iterations = log["it"] + 1
+        self.iteration_times.append((log["collect_time"], log["learn_time"]))
+        steps = self.env_steps_per_iteration
+        self.env_steps_this_run += steps
         if not self.is_main_rank:
             return
-        returns, lengths, count = self._finished.tolist()
-        if count > 0:
-            self.logger.rewbuffer.append(returns / count)
-            self.logger.lenbuffer.append(lengths / count)
-        self._finished.zero_()
-        kwargs["print_minimal"] = True
-        self._rsl_log(**kwargs)
+        k = self.completed_iterations
         stats = dict(getattr(self.alg, "iteration_stats", {}))
+        sps = steps / max(log["collect_time"] + log["learn_time"], 1e-9)
         writer = self.logger.writer
         if writer is not None:
             for key, value in stats.items():
-                writer.add_scalar(key, value, it)
-        # env (control) steps: an HRL action lasts ``steps_per_skill`` control steps
-        steps = self.cfg["num_steps_per_env"] * self.env.num_envs * getattr(self.env, "steps_per_skill", 1)
-        sps = steps / max(kwargs["collect_time"] + kwargs["learn_time"], 1e-9)
-        if writer is not None:
-            writer.add_scalar("Perf/env_steps", steps * (it + 1), it)
-            writer.add_scalar("Perf/env_steps_per_second", sps, it)
-        print(self._progress_line(it, steps, sps, stats), flush=True)
+                writer.add_scalar(key, value, k)
+            writer.add_scalar("Perf/env_steps", steps * k, k)
+            writer.add_scalar("Perf/env_steps_per_second", sps, k)
+        self.last_stats = {**stats, **{key: float(v) for key, v in self.env_safety_stats().items()}}
+        if self.progress is not None:
+            self.progress.update(k, steps * k, sps, self.progress_fields(stats, short=True),
+                                 self.progress_fields(stats, short=False))
+        if k % self.cfg["save_interval"] == 0 or k >= self._total_iterations:
+            self.save_named(f"model_{k}.pt")
 
-    def _progress_line(self, it: int, steps: int, sps: float, stats: dict) -> str:
-        """The console line of one finished iteration."""
-        safety = self._recent_env_log("Safety/safety_rate")
-        return (
-            f"[train] iteration {it + 1}/{self._total_iterations} | {steps * (it + 1):,} env steps | "
-            f"{sps:,.0f} steps/s | discovery reward {stats.get('SASD/discovery_reward', float('nan')):.4f} | "
-            f"safety rate {safety:.3f} | lambda {stats.get('SASD/lambda', 0.0):.3f} | "
-            f"Q_safe {stats.get('SASD/mean_q_safe', float('nan')):.3f}"
-        )
+    def progress_fields(self, stats: dict, short: bool) -> list[Field]:
+        """(label, value) pairs shown after each iteration: safety rate, discovery reward and lambda on the
+        live line (``short``); in the summary lines also every other entry of the algorithm's
+        ``iteration_stats``."""
+        fields = [self._safety_field(short),
+                  ("discovery reward", format_number(stats.get("SASD/discovery_reward"))),
+                  ("lambda", format_number(stats.get("SASD/lambda", 0.0), 3))]
+        if not short:
+            fields += self._other_stats(stats, {"SASD/discovery_reward", "SASD/lambda"})
+        return fields
+
+    def _safety_field(self, short: bool) -> Field:
+        rate = self._recent_env_log("Safety/safety_rate")
+        if math.isfinite(rate):
+            return ("safety rate", f"{rate:.3f}")
+        if short:
+            return ("safety rate", "- (no episode finished yet)")
+        length = getattr(self.env.unwrapped, "max_episode_length", "?")
+        return ("safety rate", f"- (no episode finished yet: needs env.episode_length = {length} steps)")
+
+    @staticmethod
+    def _other_stats(stats: dict, shown: set[str]) -> list[Field]:
+        return [(key.rsplit("/", 1)[-1], format_number(value, 3)) for key, value in stats.items() if key not in shown]
+
+    def env_safety_stats(self) -> dict:
+        """The env's safety rate and per-constraint rates over each world's last finished episode."""
+        return self.env.unwrapped.safety.recent_episode_stats()
 
     def _recent_env_log(self, key: str) -> float:
         """The env's latest value of a logged metric (NaN before any episode has finished)."""
-        unwrapped = self.env.unwrapped
-        stats = unwrapped.safety.recent_episode_stats()
+        stats = self.env_safety_stats()
         return float(stats[key]) if key in stats else float("nan")
 
     # ------------------------------------------------------------------------------------------
-    def save(self, path: str, infos: dict | None = None) -> None:
-        """Called by the learning loop with ``<log_dir>/model_<it>.pt``: write it under checkpoints/ (rank 0)."""
-        if self.is_main_rank:
-            self.save_named(Path(path).name, infos)
+    def save(self, path: str | None = None, infos: dict | None = None) -> None:
+        """rsl-rl-lib's loop calls this on its own schedule; checkpoints are written by :meth:`_after_iteration`
+        instead (named by finished iterations). Outside training, writes ``model_<k>.pt`` now."""
+        if self._learning or not self.is_main_rank or self._saved_iteration == self.completed_iterations:
+            return
+        self.save_named(f"model_{self.completed_iterations}.pt", infos)
 
     def save_named(self, name: str, infos: dict | None = None) -> Path:
-        """Write ``checkpoints/<name>`` and ``checkpoints/latest.pt`` atomically; returns the path."""
+        """Write ``checkpoints/<name>`` atomically, point ``latest.pt`` at it, prune old ones; returns the path."""
         payload = self.alg.save()
         payload["iter"] = self.completed_iterations
         payload["fingerprint"] = self.fingerprint
@@ -151,7 +186,10 @@ class SASDRunner(OnPolicyRunner):
             payload["skill_sampler"] = self.skill_sampler.state_dict()
         path = self.run_dir / "checkpoints" / name
         save_checkpoint(payload, path)
-        save_checkpoint(payload, path.with_name("latest.pt"))
+        point_latest(path)
+        prune_checkpoints(path.parent, self.keep_checkpoints)
+        self._saved_iteration = self.completed_iterations
+        self.last_checkpoint = path
         return path
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location=None) -> dict:
@@ -161,6 +199,12 @@ class SASDRunner(OnPolicyRunner):
         self.alg.load(payload, load_cfg, strict)
         self.completed_iterations = int(payload["iter"])
         self.current_learning_iteration = self.completed_iterations
+        self._saved_iteration = self.completed_iterations
         if self.skill_sampler is not None and "skill_sampler" in payload:
             self.skill_sampler.load_state_dict(payload["skill_sampler"])
         return payload.get("infos", {})
+
+    def elapsed_training_seconds(self) -> float:
+        """Seconds spent in collection and learning during this process."""
+        return float(sum(c + u for c, u in self.iteration_times))
+

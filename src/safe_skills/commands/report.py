@@ -1,0 +1,88 @@
+"""What a training command says at its end: the result, where it is, and the commands to run next."""
+
+from __future__ import annotations
+
+import shlex
+from pathlib import Path
+
+from omegaconf import DictConfig
+
+from safe_skills.config_utils import require
+from safe_skills.runners.progress import format_duration, format_number
+
+CHECKPOINT_CONTENTS = "networks and their optimiser states for resume, lambda, normalisers, run config"
+
+
+def shown_path(path: Path | str) -> str:
+    """``path`` as a user would type it: relative to the current directory when inside it, quoted if needed."""
+    path = Path(path)
+    try:
+        text = str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        text = str(path)
+    return shlex.quote(text)
+
+
+def check_log_settings(cfg: DictConfig) -> None:
+    """Raise :class:`ConfigError` for a ``log.*`` value that is not allowed."""
+    verbose = cfg.log.verbose
+    require(isinstance(verbose, bool), "log.verbose", verbose, "true or false")
+    every = cfg.log.get("summary_every")
+    require(every is None or (isinstance(every, int) and not isinstance(every, bool) and every >= 1),
+            "log.summary_every", every, "an integer >= 1 or null")
+
+
+def check_keep_checkpoints(keep) -> None:
+    """Raise :class:`ConfigError` unless ``train.keep_checkpoints`` is null or an integer >= 1."""
+    require(keep is None or (isinstance(keep, int) and not isinstance(keep, bool) and keep >= 1),
+            "train.keep_checkpoints", keep, "an integer >= 1 (the newest model_<k>.pt kept) or null (keep all)")
+
+
+def command_overrides(drop: tuple[str, ...]) -> list[str]:
+    """The overrides this command was started with (from Hydra), without the keys in ``drop``."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        overrides = list(HydraConfig.get().overrides.task)
+    except (ImportError, ValueError):
+        return []
+    return [o for o in overrides if o.split("=", 1)[0].lstrip("+~") not in drop]
+
+
+def interrupted(tag: str, runner, command: str) -> None:
+    """After Ctrl-C: where ``interrupted.pt`` went and the command that resumes from it."""
+    if not runner.is_main_rank:
+        return
+    path = runner.interrupted_checkpoint
+    total = runner._total_iterations
+    if path is None:
+        print(f"\n{tag} interrupted before the first iteration finished; nothing was saved", flush=True)
+        return
+    again = command_overrides(("resume", "hydra.run.dir"))
+    line = " ".join(["safe-skills", command, *map(shlex.quote, again), f"resume={shown_path(path)}"])
+    print(f"\n{tag} interrupted after {runner.completed_iterations} of {total} iterations; saved {shown_path(path)}\n"
+          f"{tag} to go on from there: {line}", flush=True)
+
+
+def finished(tag: str, runner, run_dir: Path, short_run_hint: str | None = None,
+             next_commands: list[str] | None = None) -> None:
+    """The end of a training run: totals, the main statistics, the checkpoint, and what to run next."""
+    stats = runner.last_stats
+    steps = runner.env_steps_this_run
+    seconds = runner.elapsed_training_seconds()
+    fields = " | ".join(f"{name} {value}" for name, value in runner.progress_fields(stats, short=True))
+    k = runner.completed_iterations
+    print(f"{tag} done: {k} iteration{'s' if k != 1 else ''} ({steps:,} env steps in this run, "
+          f"{format_duration(seconds)}, {steps / max(seconds, 1e-9):,.0f} steps/s) | {fields}")
+    if short_run_hint:
+        print(f"{tag} note: {short_run_hint}")
+    latest = run_dir / "checkpoints" / "latest.pt"
+    if latest.is_file():
+        size = latest.stat().st_size / 1e6
+        print(f"{tag} checkpoint: {shown_path(latest)} ({size:.0f} MB: {CHECKPOINT_CONTENTS})")
+    commands = next_commands if next_commands is not None else [
+        f"safe-skills eval checkpoint={shown_path(latest)}",
+        f"tensorboard --logdir {shown_path(run_dir)}",
+    ]
+    print("next steps:\n" + "\n".join(f"  {c}" for c in commands), flush=True)
+

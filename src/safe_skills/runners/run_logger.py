@@ -1,0 +1,64 @@
+"""rsl-rl-lib's training logger, adapted: no host sync per step, 1-based iterations, its console block on request."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+
+from rsl_rl.utils.logger import Logger
+from safe_skills.runners.progress import hidden_output
+
+
+class RunLogger(Logger):
+    """rsl-rl-lib's :class:`Logger` with three changes.
+
+    - Finished episodes are summed on the device each step and reach the reward/length buffers once per
+      iteration (the library reads them back to the host every step).
+    - Iteration ``k`` is the ``k``-th finished one: TensorBoard steps, the console block and checkpoint
+      names count from 1, so ``model_20.pt`` holds 20 iterations and sits at step 20.
+    - The library's per-iteration console block (about 20 lines) and its git messages are printed only
+      when ``verbose``; ``on_iteration`` is called with the log arguments after each iteration.
+    """
+
+    def __init__(self, *args, verbose: bool = False, on_iteration: Callable[[dict], None] | None = None,
+                 **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.verbose = verbose
+        self.on_iteration = on_iteration
+        self._finished = torch.zeros(3, device=self.device)  # sum of returns, sum of lengths, episodes
+
+    def init_logging_writer(self) -> None:
+        """Open the TensorBoard writer and store the code state (its messages only when verbose)."""
+        with hidden_output(not self.verbose):
+            super().init_logging_writer()
+
+    def process_env_step(self, rewards, dones, extras, intrinsic_rewards=None) -> None:
+        """Per-step episode bookkeeping without host synchronisation."""
+        if self.writer is None:
+            return
+        if "episode" in extras:
+            self.ep_extras.append(extras["episode"])
+        elif "log" in extras:
+            self.ep_extras.append(extras["log"])
+        self.cur_reward_sum += rewards
+        self.cur_episode_length += 1
+        done = dones > 0
+        self._finished[0] += (self.cur_reward_sum * done).sum()
+        self._finished[1] += (self.cur_episode_length * done).sum()
+        self._finished[2] += done.sum()
+        self.cur_reward_sum.masked_fill_(done, 0.0)
+        self.cur_episode_length.masked_fill_(done, 0.0)
+
+    def log(self, **kwargs) -> None:
+        """Write the iteration's scalars at step ``it + 1``; print the library's block only when verbose."""
+        returns, lengths, count = self._finished.tolist()
+        if count > 0:
+            self.rewbuffer.append(returns / count)
+            self.lenbuffer.append(lengths / count)
+        self._finished.zero_()
+        shifted = {**kwargs, "it": kwargs["it"] + 1, "start_it": kwargs["start_it"] + 1, "print_minimal": True}
+        with hidden_output(not self.verbose):
+            super().log(**shifted)
+        if self.on_iteration is not None:
+            self.on_iteration(kwargs)

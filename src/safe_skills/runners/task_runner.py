@@ -1,0 +1,24 @@
+"""The runner of `safe-skills hrl`: the SASD runner with a task-centred progress line."""
+
+from __future__ import annotations
+
+from safe_skills.runners.progress import Field, format_number
+from safe_skills.runners.sasd_runner import SASDRunner
+
+
+class TaskRunner(SASDRunner):
+    """The SASD runner (atomic checkpoints, resume, Ctrl-C save) for a downstream task (HRL or SafeRL)."""
+
+    tag = "[hrl]"
+
+    def progress_fields(self, stats: dict, short: bool) -> list[Field]:
+        """Task reward per step, success and safety rate (and lambda with SafeRL's safety term); in the
+        summary lines also every other entry of the algorithm's ``iteration_stats``."""
+        log = self.env.outcomes.log()
+        fields = [("task reward/step", format_number(float(log["Task/mean_reward_per_step"]))),
+                  ("success", format_number(float(log["Task/success_rate"]), 3)), self._safety_field(short)]
+        if "SASD/lambda" in stats:
+            fields.append(("lambda", format_number(stats["SASD/lambda"], 3)))
+        if not short:
+            fields += self._other_stats(stats, {"SASD/lambda"})
+        return fields
