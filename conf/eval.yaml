@@ -3,11 +3,13 @@
 # settings are the ones the checkpoint was trained with; only the world count is chosen here.
 defaults:
   - _self_
+  - override hydra/job_logging: none  # safe-skills writes cli.log itself (what the console showed)
 
 device: auto          # auto (cuda when a GPU is visible, else cpu), cpu, cuda or cuda:N
 seed: 0
-checkpoint: null      # a checkpoint of `safe-skills train` (.pt)
-checkpoints: []       # several checkpoints (e.g. an epsilon sweep, SASD and SD): each is evaluated, then compared
+checkpoint: null      # a checkpoint of `safe-skills train` (.pt), or its run directory (uses checkpoints/latest.pt)
+checkpoints: []       # several (e.g. SASD and SD), each a path, run directory or glob: each is evaluated, then compared
+sweep: null           # a multirun directory of `safe-skills train -m`: compares the latest.pt of every job in it
 
 env:
   num_envs: null      # parallel episodes per measurement (null: 4096 on CUDA, 16 on the CPU)
@@ -35,11 +37,15 @@ eval:
     stride: 3         # one frame every this many control steps
     fps: 20
 
+log:
+  verbose: false      # true: Warp's messages too
+
 hydra:
   run:
-    dir: runs/eval/${now:%Y-%m-%d_%H-%M-%S}
+    # RUN/eval/<time> for checkpoint=RUN/checkpoints/latest.pt, SWEEP/eval/<time> for sweep=SWEEP, else runs/eval/<time>
+    dir: ${eval_dir:${checkpoint},${sweep},${now:%Y-%m-%d_%H-%M-%S}}
   sweep:
     dir: runs/eval-multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra:job.num}
+    subdir: ${sweep_subdir:${hydra:job.num},${hydra:overrides.task}}  # e.g. 0_seed-1
   job:
     chdir: false

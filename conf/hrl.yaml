@@ -7,22 +7,29 @@ defaults:
   - task: orientation
   - algo: hrl
   - _self_
+  - override hydra/job_logging: none  # safe-skills writes cli.log itself (what the console showed)
 
 device: auto          # auto (cuda when a GPU is visible, else cpu with 16 worlds), cpu, cuda, cuda:N
 seed: 0
 skills: null          # checkpoint of `safe-skills train` (required for algo=hrl)
 resume: null          # checkpoint of `safe-skills hrl` to continue from
+resume_allow_changes: false  # true: resume even where env/task settings differ from the checkpoint's (listed)
 
 train:
   max_iterations: null  # null: 300 on CUDA, 10 on the CPU (unless max_env_steps is set)
-  max_env_steps: null   # budget in control steps over all worlds: sets the iterations (same budget for every method)
-  save_interval: 50
+  max_env_steps: null   # budget in control steps over all worlds: as many whole iterations as fit in it
+  save_interval: 50     # write checkpoints/model_<k>.pt every this many iterations (and at the end)
+  keep_checkpoints: 5   # keep the newest this many model_<k>.pt (null: all); latest.pt is always the newest
+
+log:
+  verbose: false        # true: also rsl-rl-lib's 20-line block per iteration, the model dumps and Warp's messages
+  summary_every: null   # a summary line every this many iterations (null: about 10 per run)
 
 hydra:
   run:
     dir: runs/hrl/${task.name}-${algo.name}-${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: runs/hrl-multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra:job.num}_${hydra:job.override_dirname}
+    subdir: ${sweep_subdir:${hydra:job.num},${hydra:overrides.task}}  # e.g. 0_epsilon-0.01
   job:
     chdir: false

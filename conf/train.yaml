@@ -5,10 +5,12 @@ defaults:
   - safety: default
   - algo: sasd
   - _self_
+  - override hydra/job_logging: none  # safe-skills writes cli.log itself (what the console showed)
 
 device: auto          # auto (cuda when a GPU is visible, else cpu with 16 worlds), cpu, cuda, cuda:N
 seed: 0
 resume: null          # path of a checkpoint (.pt) to continue from
+resume_allow_changes: false  # true: resume even where env/objective settings differ from the checkpoint's (listed)
 
 skill:
   dim: 3              # dimension of z on the unit hypersphere
@@ -17,7 +19,12 @@ skill:
 train:
   max_iterations: null  # total PPO iterations (resume continues up to it); null: 1000 on CUDA, 20 on the CPU
   num_steps_per_env: 24 # rollout length per iteration
-  save_interval: 50
+  save_interval: 50     # write checkpoints/model_<k>.pt every this many iterations (and at the end)
+  keep_checkpoints: 5   # keep the newest this many model_<k>.pt (null: all); latest.pt is always the newest
+
+log:
+  verbose: false        # true: also rsl-rl-lib's 20-line block per iteration, the model dumps and Warp's messages
+  summary_every: null   # a summary line every this many iterations (null: about 10 per run)
 
 policy:               # pi(a|s,z): 4 x 256 (paper IV-D)
   hidden_dims: [256, 256, 256, 256]
@@ -32,6 +39,6 @@ hydra:
     dir: runs/train/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: runs/train-multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra:job.num}_${hydra:job.override_dirname}
+    subdir: ${sweep_subdir:${hydra:job.num},${hydra:overrides.task}}  # e.g. 0_epsilon-0.01
   job:
     chdir: false

@@ -1,4 +1,8 @@
-"""The ``safe-skills`` command line: ``safe-skills <command> [hydra overrides ...]``."""
+"""The ``safe-skills`` command line: ``safe-skills <command> [hydra overrides ...]``.
+
+Exit codes: 0 done, 2 a config, checkpoint or usage error (one message, no traceback, no run directory
+left behind), 1 an error of the machine (disk full, ...), 130 interrupted with Ctrl-C.
+"""
 
 from __future__ import annotations
 
@@ -18,25 +22,70 @@ USAGE = "usage: safe-skills <command> [key=value ...] [-m for a Hydra multirun]\
 ) + "\n\nExample: safe-skills rollout env.num_envs=64 rollout.steps=300 device=cpu\n" \
     "Hydra's own flags work after the command, e.g. 'safe-skills rollout --cfg job' prints the config."
 
+EXIT_USAGE, EXIT_FAILED, EXIT_INTERRUPTED = 2, 1, 130
+
+_state: dict = {"created_root": None, "sweep_dir": None}
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    from safe_skills.config_utils import ConfigError
+    from safe_skills.runners.checkpoints import CheckpointError
+
+    return ConfigError, CheckpointError, FileNotFoundError
+
+
+def _fail(command: str, err: BaseException | str, code: int) -> None:
+    print(f"safe-skills {command}: error: {err}", file=sys.stderr, flush=True)
+    sys.exit(code)
+
 
 def _task(command: str):
-    """The Hydra task function of ``command``: runs it and turns config errors into a clean exit."""
+    """The Hydra task function of ``command``: runs it with a console log and turns errors into exit codes."""
 
     def task(cfg) -> None:
         from hydra.core.hydra_config import HydraConfig
 
-        from safe_skills.config_utils import ConfigError
-        from safe_skills.runners.checkpoints import CheckpointError
+        from safe_skills.commands.console import console_log, quiet_third_party_logging
+        from safe_skills.commands.run_dir import discard_run_dir, holds_results
 
-        module = importlib.import_module(f"safe_skills.commands.{command}")
-        run_dir = Path(HydraConfig.get().runtime.output_dir)
-        try:
-            module.run(cfg, run_dir)
-        except (ConfigError, FileNotFoundError, CheckpointError) as err:
-            print(f"safe-skills {command}: error: {err}", file=sys.stderr)
-            sys.exit(2)
+        hydra_cfg = HydraConfig.get()
+        run_dir = Path(hydra_cfg.runtime.output_dir)
+        if str(hydra_cfg.mode) == "RunMode.MULTIRUN":
+            _state["sweep_dir"] = Path(hydra_cfg.sweep.dir)
+        fresh = not holds_results(run_dir)
+        quiet_third_party_logging()
+        code, message = 0, ""
+        with console_log(run_dir / "cli.log"):
+            try:
+                module = importlib.import_module(f"safe_skills.commands.{command}")
+                module.run(cfg, run_dir)
+            except _user_errors() as err:
+                code, message = EXIT_USAGE, str(err)
+                print(f"safe-skills {command}: error: {err}", file=sys.stderr, flush=True)
+            except KeyboardInterrupt:
+                code, message = EXIT_INTERRUPTED, "interrupted (Ctrl-C)"
+                print(f"safe-skills {command}: interrupted", file=sys.stderr, flush=True)
+            except OSError as err:
+                code, message = EXIT_FAILED, str(err)
+                print(f"safe-skills {command}: error: {err}", file=sys.stderr, flush=True)
+            except Exception as err:  # a bug: keep the traceback, mark the directory
+                discard_run_dir(run_dir, fresh, f"{type(err).__name__}: {err}", _state["created_root"])
+                raise
+        if code:
+            done = discard_run_dir(run_dir, fresh, message, _state["created_root"], mark=code != EXIT_INTERRUPTED)
+            if done.startswith("kept,"):
+                print(f"safe-skills {command}: run directory {run_dir} {done}", file=sys.stderr)
+            sys.exit(code)
 
     return task
+
+
+def _split_flags(args: list[str]) -> tuple[list[str], bool, bool]:
+    """(overrides, multirun, other Hydra flags present) of the arguments after the command."""
+    multirun = any(a in ("-m", "--multirun") for a in args)
+    overrides = [a for a in args if not a.startswith("-")]
+    other_flags = any(a.startswith("-") and a not in ("-m", "--multirun") for a in args)
+    return overrides, multirun, other_flags
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -44,17 +93,50 @@ def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help", "help"):
         print(USAGE)
-        sys.exit(0 if argv else 2)
+        sys.exit(0 if argv else EXIT_USAGE)
     command, rest = argv[0], argv[1:]
     if command not in COMMANDS:
         print(f"safe-skills: unknown command {command!r}; allowed: {', '.join(COMMANDS)}\n\n{USAGE}", file=sys.stderr)
-        sys.exit(2)
+        sys.exit(EXIT_USAGE)
     import hydra
 
+    from safe_skills.commands import preflight, run_dir
     from safe_skills.paths import config_dir
 
+    run_dir.register_resolvers()
+    overrides, multirun, other_flags = _split_flags(rest)
+    if not other_flags:  # --cfg, --help, --info ...: Hydra answers them itself and runs nothing
+        try:
+            if multirun:
+                run_dir.SWEPT_KEYS.update(preflight.swept_keys(overrides))
+            checked = preflight.run(command, overrides, multirun)
+        except _user_errors() as err:
+            _fail(command, err, EXIT_USAGE)
+        except KeyboardInterrupt:
+            _fail(command, "interrupted", EXIT_INTERRUPTED)
+        _state["created_root"] = checked.created_root
     sys.argv = [f"safe-skills {command}", *rest]
-    hydra.main(config_path=str(config_dir()), config_name=command, version_base="1.3")(_task(command))()
+    try:
+        hydra.main(config_path=str(config_dir()), config_name=command, version_base="1.3")(_task(command))()
+    except KeyboardInterrupt:  # outside the task (Hydra composing or launching)
+        _fail(command, "interrupted", EXIT_INTERRUPTED)
+    except SystemExit as stop:
+        if multirun and stop.code:
+            _drop_empty_sweep()
+        raise
+    if multirun and command == "train" and _state["sweep_dir"] is not None:
+        print(f"\nnext: compare the runs of this sweep:\n  safe-skills eval sweep={_state['sweep_dir']}")
+
+
+def _drop_empty_sweep() -> None:
+    """Remove a sweep directory whose jobs all failed (only Hydra's multirun.yaml is left in it)."""
+    sweep = _state["sweep_dir"]
+    if sweep is None or not Path(sweep).is_dir():
+        return
+    if all(p.name == "multirun.yaml" for p in Path(sweep).iterdir()):
+        from safe_skills.commands.run_dir import discard_run_dir
+
+        discard_run_dir(Path(sweep), True, "", _state["created_root"])
 
 
 if __name__ == "__main__":
