@@ -55,6 +55,10 @@ def test_checkpoint_of_another_config_and_corrupt_files_are_refused(trained, tmp
     latest = trained / "checkpoints" / "latest.pt"
     proc = run_cli(*TRAIN, "skill.dim=5", "train.max_iterations=3", f"resume={latest}",
                    f"hydra.run.dir={tmp_path / 'a'}", cwd=tmp_path)
+    assert proc.returncode == 2 and "skill.dim: checkpoint 3, now 5" in proc.stderr
+    # allowed to differ, the network shapes still cannot: the fingerprint refuses them after the env is built
+    proc = run_cli(*TRAIN, "skill.dim=5", "train.max_iterations=3", f"resume={latest}", "resume_allow_changes=true",
+                   f"hydra.run.dir={tmp_path / 'a'}", cwd=tmp_path)
     assert proc.returncode == 2 and "skill_dim: checkpoint 3, config 5" in proc.stderr
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(b"not a checkpoint at all")

@@ -3,20 +3,31 @@
 from __future__ import annotations
 
 import random
+import re
 
-import numpy as np
-import torch
 from omegaconf import DictConfig
 
-from safe_skills.config_utils import ConfigError, from_mapping
+from safe_skills.config_utils import ConfigError, from_mapping, require
 from safe_skills.envs.ambidex_box_cfg import EnvCfg, SafetyCfg, SimCfg
 
+DEVICE_PATTERN = re.compile(r"^(auto|cpu|cuda|cuda:\d+)$")
 
-def resolve_device(device: str) -> str:
+
+def check_device(device: str) -> None:
+    """Raise :class:`ConfigError` unless ``device`` is auto, cpu, cuda or cuda:N (no GPU is probed)."""
+    require(bool(DEVICE_PATTERN.match(str(device))), "device", str(device), "auto, cpu, cuda or cuda:N")
+
+
+def resolve_device(device: str, verbose: bool = False) -> str:
     """Map ``auto`` to ``cuda`` when a GPU is usable (else ``cpu``) and validate explicit choices."""
+    import torch
     import warp as wp
 
+    from safe_skills.commands.console import init_warp
+
     device = str(device)
+    check_device(device)
+    init_warp(verbose)
     cuda_ok = torch.cuda.is_available() and wp.get_cuda_device_count() > 0
     if device == "auto":
         return "cuda:0" if cuda_ok else "cpu"
@@ -29,10 +40,18 @@ def resolve_device(device: str) -> str:
     raise ConfigError(f"device={device!r} is not allowed: expected auto, cpu, cuda or cuda:N")
 
 
+def check_seed(seed: int) -> None:
+    """Raise :class:`ConfigError` unless ``seed`` is an integer >= 0."""
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        raise ConfigError(f"seed={seed!r} is not allowed: expected an integer >= 0")
+
+
 def seed_everything(seed: int) -> None:
     """Seed Python, numpy and torch (the env seeds its own Warp random streams)."""
-    if not isinstance(seed, int) or seed < 0:
-        raise ConfigError(f"seed={seed!r} is not allowed: expected an integer >= 0")
+    import numpy as np
+    import torch
+
+    check_seed(seed)
     random.seed(seed)
     np.random.seed(seed % (2**32))
     torch.manual_seed(seed)
@@ -49,8 +68,13 @@ def env_configs(cfg: DictConfig) -> tuple[EnvCfg, SimCfg, SafetyCfg]:
 
 def make_env(cfg: DictConfig, device: str, seed: int | None = None):
     """Build the :class:`~safe_skills.envs.AmbidexBoxEnv` described by ``cfg`` on ``device`` (seed: ``cfg.seed``
-    unless given)."""
+    unless given). Says so first when Warp will compile the simulator's kernels (a cold kernel cache)."""
+    env_cfg, sim_cfg, safety_cfg = env_configs(cfg)
+    from safe_skills.commands.console import warp_kernels_cached
+
+    if not warp_kernels_cached("cpu" if str(device) == "cpu" else "cuda"):
+        where = "about a minute on a CPU" if str(device) == "cpu" else "a minute or two"
+        print(f"compiling Warp kernels (first run only, {where}) ...", flush=True)
     from safe_skills.envs.ambidex_box_env import AmbidexBoxEnv
 
-    env_cfg, sim_cfg, safety_cfg = env_configs(cfg)
     return AmbidexBoxEnv(env_cfg, sim_cfg, safety_cfg, device=device, seed=int(cfg.seed if seed is None else seed))

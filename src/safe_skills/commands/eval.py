@@ -2,34 +2,90 @@
 
 from __future__ import annotations
 
+import glob
 import json
 import re
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-import torch
 from omegaconf import DictConfig, OmegaConf
 
-from safe_skills.commands.common import make_env, resolve_device, seed_everything
+from safe_skills.commands.common import check_device, check_seed, make_env, resolve_device, seed_everything
+from safe_skills.commands.report import shown_path
 from safe_skills.config_utils import ConfigError, require
-from safe_skills.evaluation import metrics, plots
-from safe_skills.evaluation.rollouts import run_skill_rollouts
-from safe_skills.skills.skill_policy import FrozenSkills, SkillCheckpoint, read_skill_checkpoint
-from safe_skills.tasks.box_tasks import BoxTask, TaskCfg
+
+if TYPE_CHECKING:
+    from safe_skills.skills.skill_policy import FrozenSkills, SkillCheckpoint
+
+
+def checkpoint_paths(cfg: DictConfig) -> list[Path]:
+    """The checkpoints named by ``checkpoint``, ``checkpoints`` and ``sweep``, in that order.
+
+    Each entry may be a .pt file, a run directory (its ``checkpoints/latest.pt``) or a glob; ``sweep=DIR``
+    takes ``DIR/*/checkpoints/latest.pt``, the jobs of a ``safe-skills train -m`` sweep, in job order.
+    """
+    entries = ([cfg.checkpoint] if cfg.checkpoint else []) + list(cfg.checkpoints or [])
+    paths: list[Path] = []
+    for entry in entries:
+        entry = str(entry)
+        if any(c in entry for c in "*?["):
+            found = sorted(glob.glob(entry), key=_job_order)
+            if not found:
+                raise ConfigError(f"checkpoints={entry!r} matches no file")
+            paths += [_as_checkpoint(Path(p)) for p in found]
+        else:
+            paths.append(_as_checkpoint(Path(entry)))
+    if cfg.sweep:
+        sweep = Path(str(cfg.sweep))
+        if not sweep.is_dir():
+            raise ConfigError(f"sweep={sweep} is not allowed: no such directory (expected the directory of a "
+                              "`safe-skills train -m` sweep, e.g. runs/train-multirun/<date>)")
+        found = sorted(sweep.glob("*/checkpoints/latest.pt"), key=_job_order)
+        if not found:
+            raise ConfigError(f"sweep={sweep} is not allowed: no */checkpoints/latest.pt in it (a finished "
+                              "`safe-skills train -m` sweep has one per job)")
+        paths += found
+    if not paths:
+        raise ConfigError("checkpoint=null is not allowed: pass checkpoint=PATH (a checkpoint of `safe-skills train` "
+                          "or its run directory), checkpoints=[A,B,...] (paths or globs) or sweep=DIR")
+    return paths
+
+
+def _as_checkpoint(path: Path) -> Path:
+    """A run directory stands for its ``checkpoints/latest.pt``."""
+    if path.is_dir():
+        for candidate in (path / "checkpoints" / "latest.pt", path / "latest.pt"):
+            if candidate.is_file():
+                return candidate
+    return path
+
+
+def _job_order(path) -> tuple:
+    """Sort key putting ``2_x`` before ``10_x`` (Hydra job numbers) and otherwise by name."""
+    return tuple(int(part) if part.isdigit() else part for part in re.split(r"(\d+)", str(path)))
+
+
+def validate(cfg: DictConfig) -> None:
+    """Every check that needs no simulator, including that each checkpoint is a readable skills checkpoint."""
+    from safe_skills.skills.skill_policy import read_skill_checkpoint
+
+    check_device(cfg.device)
+    check_seed(cfg.seed)
+    _validate(cfg)
+    for path in checkpoint_paths(cfg):
+        read_skill_checkpoint(path)
 
 
 def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
-    """Evaluate ``checkpoint`` (or each of ``checkpoints``, then compare them); write eval.json and plots."""
-    paths = list(cfg.checkpoints or [])
-    if cfg.checkpoint:
-        paths.insert(0, cfg.checkpoint)
-    if not paths:
-        raise ConfigError("checkpoint=null is not allowed: pass checkpoint=PATH (or checkpoints=[A,B,...]) "
-                          "with a checkpoint of `safe-skills train`")
+    """Evaluate ``checkpoint`` (or each of ``checkpoints``/``sweep``, then compare them); write eval.json and
+    plots into ``run_dir`` (by default ``RUN/eval/<time>`` beside the run)."""
+    from safe_skills.skills.skill_policy import read_skill_checkpoint
+
+    paths = checkpoint_paths(cfg)
     _validate(cfg)
     seed_everything(cfg.seed)
-    device = resolve_device(cfg.device)
+    device = resolve_device(cfg.device, bool(cfg.log.verbose))
     checkpoints = [read_skill_checkpoint(p) for p in paths]  # fail before any simulation on a bad file
     results = []
     for i, ckpt in enumerate(checkpoints):
@@ -38,6 +94,7 @@ def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
         results.append(evaluate_checkpoint(ckpt, cfg, device, out))
     if len(results) > 1:
         write_comparison(results, run_dir)
+    print(f"[eval] results in {shown_path(run_dir)}", flush=True)
     return results
 
 
@@ -73,6 +130,12 @@ def _build_env(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, horizon: int
 
 def evaluate_checkpoint(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, out: Path) -> dict:
     """All measurements of one checkpoint; writes ``out/eval.json`` and the PNG/GIF files."""
+    import torch
+
+    from safe_skills.evaluation import metrics, plots
+    from safe_skills.evaluation.rollouts import run_skill_rollouts
+    from safe_skills.skills.skill_policy import FrozenSkills
+
     e = cfg.eval
     t_train, n_train = ckpt.episode_length, ckpt.steps_per_skill
     horizon = int(round(e.horizon_factor * t_train))
@@ -163,7 +226,7 @@ def evaluate_checkpoint(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, out
     result["wall_seconds"] = round(time.perf_counter() - t0, 1)
     (out / "eval.json").write_text(json.dumps(result, indent=1))
     _print_table(result)
-    print(f"[eval] wrote {out / 'eval.json'} and {', '.join(files)}", flush=True)
+    print(f"[eval] wrote {shown_path(out / 'eval.json')} and {', '.join(files)}", flush=True)
     return result
 
 
@@ -174,6 +237,11 @@ def _summary_horizons(t_train: int, horizon: int) -> list[int]:
 
 
 def _goal_following(env, skills: FrozenSkills, cfg: DictConfig, t_train: int, n_train: int) -> dict:
+    import torch
+
+    from safe_skills.evaluation.rollouts import run_skill_rollouts
+    from safe_skills.tasks.box_tasks import BoxTask, TaskCfg
+
     g = cfg.eval.goal
     start = env.reset()["box_pose"].clone()
     n = env.num_envs
@@ -208,6 +276,7 @@ def _goal_following(env, skills: FrozenSkills, cfg: DictConfig, t_train: int, n_
 
 def _render(env, skills: FrozenSkills, cfg: DictConfig, n_train: int, out: Path) -> Path:
     from safe_skills.evaluation.render import render_skills_gif
+    from safe_skills.evaluation.rollouts import run_skill_rollouts
 
     r = cfg.eval.render
     worlds = min(int(r.num_skills), env.num_envs)
@@ -240,6 +309,8 @@ def _print_table(result: dict) -> None:
 
 def write_comparison(results: list[dict], run_dir: Path) -> None:
     """One table (compare.md, compare.json) and one plot (compare.png) of several evaluated checkpoints."""
+    from safe_skills.evaluation import plots
+
     rows = []
     for r in results:
         rows.append({
@@ -262,4 +333,4 @@ def write_comparison(results: list[dict], run_dir: Path) -> None:
     (run_dir / "compare.md").write_text("\n".join(lines) + "\n")
     plots.plot_comparison(rows, run_dir / "compare.png")
     print("\n" + "\n".join(lines))
-    print(f"[eval] wrote {run_dir / 'compare.md'}, compare.json and compare.png", flush=True)
+    print(f"[eval] wrote {shown_path(run_dir / 'compare.md')}, compare.json and compare.png", flush=True)

@@ -2,32 +2,72 @@
 
 from __future__ import annotations
 
-import math
+import time
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from safe_skills.commands.common import make_env, resolve_device, seed_everything
+from safe_skills.commands import report
+from safe_skills.commands.common import check_device, check_seed, env_configs, make_env, resolve_device, seed_everything
 from safe_skills.config_utils import ConfigError, from_mapping, require
 from safe_skills.runners.checkpoints import CheckpointError
-from safe_skills.runners.sasd_runner import SASDRunner
-from safe_skills.tasks.box_tasks import BoxTask, TaskCfg
 
 ALGOS = ("hrl", "saferl")
 
+RESUME_SECTIONS = ("env", "sim", "safety", "task", "algo")
+"""Settings that define the environment, the task or the learner: a resume must keep them."""
 
-class TaskRunner(SASDRunner):
-    """The SASD runner (atomic checkpoints, resume, Ctrl-C save) with a task-centred progress line."""
 
-    def _progress_line(self, it: int, steps: int, sps: float, stats: dict) -> str:
-        log = self.env.outcomes.log()
-        safety = self._recent_env_log("Safety/safety_rate")
-        line = (f"[hrl] iteration {it + 1}/{self._total_iterations} | {steps * (it + 1):,} env steps | "
-                f"{sps:,.0f} steps/s | task reward/step {float(log['Task/mean_reward_per_step']):.4f} | "
-                f"success {float(log['Task/success_rate']):.3f} | safety rate {safety:.3f}")
-        if "SASD/lambda" in stats:
-            line += f" | lambda {stats['SASD/lambda']:.3f} | Q_safe {stats['SASD/mean_q_safe']:.3f}"
-        return line
+def validate(cfg: DictConfig) -> None:
+    """Every check that needs no simulator (run before the run directory is made, and by :func:`run`)."""
+    from safe_skills.tasks.box_tasks import TaskCfg
+
+    check_device(cfg.device)
+    check_seed(cfg.seed)
+    name = cfg.algo.get("name")
+    require(name in ALGOS, "algo", name, f"one of {', '.join(ALGOS)} for `safe-skills hrl`")
+    from_mapping(TaskCfg, cfg.task, "task")
+    env_configs(cfg)
+    num_steps = cfg.algo.num_steps_per_env
+    require(isinstance(num_steps, int) and num_steps >= 1, "algo.num_steps_per_env", num_steps, "an integer >= 1")
+    if name == "saferl":
+        eps = cfg.algo.get("epsilon")
+        require(isinstance(eps, (int, float)) and 0.0 < eps < 1.0, "algo.epsilon", eps, "a probability in (0, 1)")
+    elif not cfg.skills:
+        raise ConfigError("skills=null is not allowed with algo=hrl: pass skills=PATH, a checkpoint of "
+                          "`safe-skills train` (or algo=saferl for the flat baseline, which needs none)")
+    budget, its = cfg.train.max_env_steps, cfg.train.max_iterations
+    require(budget is None or (isinstance(budget, int) and budget >= 1), "train.max_env_steps", budget,
+            "an integer >= 1 or null")
+    require(its is None or (isinstance(its, int) and its >= 1), "train.max_iterations", its, "an integer >= 1 or null")
+    require(isinstance(cfg.train.save_interval, int) and cfg.train.save_interval >= 1, "train.save_interval",
+            cfg.train.save_interval, "an integer >= 1")
+    report.check_keep_checkpoints(cfg.train.keep_checkpoints)
+    report.check_log_settings(cfg)
+    if name == "hrl":
+        from safe_skills.skills.skill_policy import read_skill_checkpoint
+
+        read_skill_checkpoint(cfg.skills)
+    if cfg.resume:
+        check_resume(cfg)
+
+
+def check_resume(cfg: DictConfig) -> None:
+    """Refuse a resume whose environment, task or learner settings differ from the checkpoint's, naming every
+    differing key (``resume_allow_changes=true`` turns the refusal into a warning)."""
+    from safe_skills.runners.checkpoints import config_differences, load_checkpoint
+
+    payload = load_checkpoint(cfg.resume, map_location="cpu")
+    saved = payload.get("run_config") or {}
+    diffs = config_differences(saved, OmegaConf.to_container(cfg, resolve=True), RESUME_SECTIONS, ("env.num_envs",))
+    if not diffs:
+        return
+    listing = "\n  ".join(diffs)
+    if not cfg.resume_allow_changes:
+        raise CheckpointError(
+            f"resume={cfg.resume} was trained with other settings; resuming would change the environment, the task "
+            f"or the learner:\n  {listing}\nuse the checkpoint's values, or pass resume_allow_changes=true")
+    print(f"[hrl] warning: resuming with settings that differ from the checkpoint's:\n  {listing}", flush=True)
 
 
 def _mlp_cfg(section: dict, stochastic: bool) -> dict:
@@ -41,25 +81,23 @@ def _mlp_cfg(section: dict, stochastic: bool) -> dict:
 
 def build(cfg: DictConfig, run_dir: Path):
     """Env, task and runner of ``cfg`` (``algo.name`` hrl or saferl); returns (runner, env, skills or None)."""
+    from safe_skills.runners.task_runner import TaskRunner
     from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
+    from safe_skills.tasks.box_tasks import BoxTask, TaskCfg
     from safe_skills.tasks.task_env import HierarchicalSkillEnv, TaskConditionedEnv
 
     algo = OmegaConf.to_container(cfg.algo, resolve=True)
     name = algo.pop("name", None)
-    require(name in ALGOS, "algo", name, f"one of {', '.join(ALGOS)} for `safe-skills hrl`")
     task_cfg = from_mapping(TaskCfg, cfg.task, "task")
     seed_everything(cfg.seed)
-    device = resolve_device(cfg.device)
+    verbose = bool(OmegaConf.select(cfg, "log.verbose", default=False))
+    device = resolve_device(cfg.device, verbose)
     skills = ckpt = None
     if name == "hrl":
-        if not cfg.skills:
-            raise ConfigError("skills=null is not allowed with algo=hrl: pass skills=PATH, a checkpoint of "
-                              "`safe-skills train` (or algo=saferl for the flat baseline, which needs none)")
         ckpt = read_skill_checkpoint(cfg.skills)
     base_env = make_env(cfg, device)
     task = BoxTask(task_cfg, base_env.num_envs, device, seed=int(cfg.seed))
     num_steps = int(algo.pop("num_steps_per_env"))
-    require(num_steps >= 1, "algo.num_steps_per_env", num_steps, "an integer >= 1")
     policy, value, ppo = algo.pop("policy"), algo.pop("value"), algo.pop("ppo")
     if name == "hrl":
         fp = ckpt.fingerprint
@@ -77,8 +115,6 @@ def build(cfg: DictConfig, run_dir: Path):
         algorithm = {"class_name": "PPO", **ppo}
         identity = {"skills_fingerprint": dict(fp), "steps_per_skill": n}
     else:
-        eps = algo.get("epsilon")
-        require(isinstance(eps, (int, float)) and 0.0 < eps < 1.0, "algo.epsilon", eps, "a probability in (0, 1)")
         scale = float(algo.pop("reward_scale"))
         env = TaskConditionedEnv(base_env, task, reward_scale=scale)
         algorithm = {"class_name": "safe_skills.algorithms.sasd:SASD", "safety_enabled": True,
@@ -94,20 +130,26 @@ def build(cfg: DictConfig, run_dir: Path):
                    "policy_hidden_dims": list(policy["hidden_dims"]), "value_hidden_dims": list(value["hidden_dims"]),
                    **identity}
     what = f"HRL on skills {cfg.skills}" if name == "hrl" else "SafeRL (flat policy, safety critic + lambda)"
-    print(f"[hrl] task {task_cfg.name}: {what}; {base_env.num_envs} worlds on {device}; run directory {run_dir}",
-          flush=True)
-    runner = TaskRunner(env, train_cfg, run_dir, device, fingerprint, run_config=OmegaConf.to_container(cfg, resolve=True))
+    print(f"[hrl] task {task_cfg.name}: {what}; {base_env.num_envs} worlds on {device}; run directory "
+          f"{report.shown_path(run_dir)}", flush=True)
+    runner = TaskRunner(
+        env, train_cfg, run_dir, device, fingerprint, run_config=OmegaConf.to_container(cfg, resolve=True),
+        verbose=verbose, summary_every=OmegaConf.select(cfg, "log.summary_every", default=None),
+        keep_checkpoints=OmegaConf.select(cfg, "train.keep_checkpoints", default=None))
     return runner, env, skills
 
 
 def iterations_for(cfg: DictConfig, runner, device: str) -> int:
-    """Total iterations: from ``train.max_env_steps`` when set, else ``train.max_iterations`` (or its default)."""
-    env = runner.env
-    per_iteration = runner.cfg["num_steps_per_env"] * env.num_envs * getattr(env, "steps_per_skill", 1)
+    """Total iterations: as many whole ones as fit in ``train.max_env_steps`` when set (never more), else
+    ``train.max_iterations`` (or its default)."""
+    per_iteration = runner.env_steps_per_iteration
     if cfg.train.max_env_steps is not None:
         budget = cfg.train.max_env_steps
-        require(isinstance(budget, int) and budget >= 1, "train.max_env_steps", budget, "an integer >= 1 or null")
-        return max(1, math.ceil(budget / per_iteration))
+        require(isinstance(budget, int) and budget >= per_iteration, "train.max_env_steps", budget,
+                f"at least one iteration's {per_iteration:,} env steps (algo.num_steps_per_env "
+                f"{runner.cfg['num_steps_per_env']} x {runner.env.num_envs} worlds x "
+                f"{getattr(runner.env, 'steps_per_skill', 1)} control steps per action)")
+        return budget // per_iteration
     its = cfg.train.max_iterations
     require(its is None or (isinstance(its, int) and its >= 1), "train.max_iterations", its, "an integer >= 1 or null")
     return its or (300 if str(device).startswith("cuda") else 10)
@@ -115,6 +157,8 @@ def iterations_for(cfg: DictConfig, runner, device: str) -> int:
 
 def run(cfg: DictConfig, run_dir: Path) -> None:
     """Train the task policy to the iteration budget; resume if asked."""
+    validate(cfg)
+    t0 = time.perf_counter()
     runner, env, _ = build(cfg, run_dir)
     if cfg.resume:
         runner.load(str(cfg.resume))
@@ -124,5 +168,22 @@ def run(cfg: DictConfig, run_dir: Path) -> None:
     if remaining <= 0:
         raise ConfigError(f"train.max_iterations={total} is not allowed: the checkpoint already has "
                           f"{runner.completed_iterations} iterations; raise it to continue")
-    runner.learn(remaining, init_at_random_ep_len=False)
-    print(f"[hrl] done: {runner.completed_iterations} iterations; checkpoints in {run_dir / 'checkpoints'}")
+    budget = cfg.train.max_env_steps
+    of_budget = f" of the train.max_env_steps budget of {budget:,}" if budget is not None else ""
+    print(f"[hrl] {remaining} iteration{'s' if remaining != 1 else ''} of {runner.env_steps_per_iteration:,} env steps = "
+          f"{remaining * runner.env_steps_per_iteration:,} env steps{of_budget}; ready in "
+          f"{time.perf_counter() - t0:.0f} s", flush=True)
+    try:
+        runner.learn(remaining, init_at_random_ep_len=False)
+    except KeyboardInterrupt:
+        report.interrupted("[hrl]", runner, "hrl")
+        raise
+    if runner.is_main_rank:
+        done = runner.completed_iterations * runner.env_steps_per_iteration
+        note = f"{done:,} env steps done{of_budget}" if budget is not None else None
+        resume = " ".join(["safe-skills hrl", *report.command_overrides(("resume", "hydra.run.dir", "train.max_iterations",
+                                                                           "train.max_env_steps")),
+                           f"resume={report.shown_path(run_dir / 'checkpoints' / 'latest.pt')}",
+                           f"train.max_iterations={2 * runner.completed_iterations}"])
+        report.finished("[hrl]", runner, run_dir, short_run_hint=note,
+                        next_commands=[f"tensorboard --logdir {report.shown_path(run_dir)}", f"{resume}   # go on"])

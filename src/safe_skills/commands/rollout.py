@@ -6,26 +6,38 @@ import json
 import time
 from pathlib import Path
 
-import torch
 from omegaconf import DictConfig, OmegaConf
 
-from safe_skills.commands.common import make_env, resolve_device, seed_everything
+from safe_skills.commands.common import (check_device, check_seed, env_configs, make_env, resolve_device,
+                                        seed_everything)
 from safe_skills.config_utils import require
 
 
-def run(cfg: DictConfig, run_dir: Path) -> dict:
-    """Roll out ``rollout.steps`` control steps of random actions; print and return the statistics."""
+def validate(cfg: DictConfig) -> None:
+    """Every check that needs no simulator (run before the run directory is made, and by :func:`run`)."""
+    check_device(cfg.device)
+    check_seed(cfg.seed)
     steps = cfg.rollout.steps
     require(isinstance(steps, int) and steps >= 1, "rollout.steps", steps, "an integer >= 1")
     scale = cfg.rollout.action_scale
     require(isinstance(scale, (int, float)) and 0.0 <= scale <= 1.0, "rollout.action_scale", scale, "a value in [0, 1]")
+    env_configs(cfg)
+
+
+def run(cfg: DictConfig, run_dir: Path) -> dict:
+    """Roll out ``rollout.steps`` control steps of random actions; print and return the statistics."""
+    validate(cfg)
+    steps = cfg.rollout.steps
+    scale = cfg.rollout.action_scale
     seed_everything(cfg.seed)
-    device = resolve_device(cfg.device)
+    device = resolve_device(cfg.device, bool(cfg.log.verbose))
     t0 = time.perf_counter()
     print(f"[rollout] building {cfg.env.num_envs or 'default number of'} worlds on {device} ...", flush=True)
     env = make_env(cfg, device)
     print(f"[rollout] {env.num_envs} worlds ready in {time.perf_counter() - t0:.1f} s; "
           f"{steps} steps of random torques (first step compiles kernels)", flush=True)
+    import torch
+
     generator = torch.Generator(device=env.device).manual_seed(int(cfg.seed))
     actions = torch.empty(env.num_envs, env.num_actions, device=env.device)
     env.safety.reset_totals()

@@ -3,12 +3,23 @@
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from safe_skills.commands.common import make_env, resolve_device, seed_everything
+from safe_skills.commands import report
+from safe_skills.commands.common import check_device, check_seed, env_configs, make_env, resolve_device, seed_everything
 from safe_skills.config_utils import ConfigError, require
+
+RESUME_SECTIONS = ("env", "sim", "safety", "skill", "algo", "policy", "value")
+"""Settings that define the environment, the objective or the networks: a resume must keep them."""
+
+RESUME_FREE = ("env.num_envs", "sim.cuda_graph")
+"""Within those, settings that change only the batch size or the speed."""
+
+SHORT_RUN_ENV_STEPS = 1_000_000
+"""Below this many env steps a run is far too short to learn skills (the GPU default is about 98 M)."""
 
 
 def build_train_cfg(cfg: DictConfig) -> dict:
@@ -50,6 +61,42 @@ def build_train_cfg(cfg: DictConfig) -> dict:
     }
 
 
+def validate(cfg: DictConfig) -> None:
+    """Every check that needs no simulator: values, the skill schedule, and a resume checkpoint's fit.
+
+    Runs before the run directory is made (and again at the start of :func:`run`)."""
+    check_device(cfg.device)
+    check_seed(cfg.seed)
+    build_train_cfg(cfg)
+    report.check_log_settings(cfg)
+    report.check_keep_checkpoints(cfg.train.keep_checkpoints)
+    env_cfg, _, _ = env_configs(cfg)
+    from safe_skills.skills import SkillSampler
+
+    SkillSampler(1, cfg.skill.dim, cfg.skill.steps_per_skill, env_cfg.episode_length, "cpu")
+    if cfg.resume:
+        check_resume(cfg)
+
+
+def check_resume(cfg: DictConfig) -> None:
+    """Refuse a resume whose environment, objective or network settings differ from the checkpoint's,
+    naming every differing key (``resume_allow_changes=true`` turns the refusal into a warning)."""
+    from safe_skills.runners.checkpoints import CheckpointError, config_differences, load_checkpoint
+
+    payload = load_checkpoint(cfg.resume, map_location="cpu")
+    saved = payload.get("run_config") or {}
+    diffs = config_differences(saved, OmegaConf.to_container(cfg, resolve=True), RESUME_SECTIONS, RESUME_FREE)
+    if not diffs:
+        return
+    listing = "\n  ".join(diffs)
+    if not cfg.resume_allow_changes:
+        raise CheckpointError(
+            f"resume={cfg.resume} was trained with other settings; resuming would change the environment or the "
+            f"objective:\n  {listing}\nuse the checkpoint's values (they are in its run's .hydra/config.yaml), or "
+            "pass resume_allow_changes=true to resume with these changes")
+    print(f"[train] warning: resuming with settings that differ from the checkpoint's:\n  {listing}", flush=True)
+
+
 def default_max_iterations(device: str) -> int:
     """Iterations when ``train.max_iterations`` is null: 1000 on CUDA, a short 20 on the CPU."""
     return 1000 if str(device).startswith("cuda") else 20
@@ -84,7 +131,8 @@ def build_runner(cfg: DictConfig, run_dir: Path):
     from safe_skills.skills import SkillSampler
 
     rank, local_rank, world_size = distributed_rank()
-    device = resolve_device(cfg.device)
+    verbose = bool(OmegaConf.select(cfg, "log.verbose", default=False))
+    device = resolve_device(cfg.device, verbose)
     if world_size > 1 and device.startswith("cuda"):
         device = f"cuda:{local_rank}"
     seed = int(cfg.seed) + rank
@@ -96,14 +144,19 @@ def build_runner(cfg: DictConfig, run_dir: Path):
     env = SkillConditionedEnv(base_env, sampler)
     mode = "SASD (epsilon = %g)" % cfg.algo.epsilon if cfg.algo.safety_enabled else "SD (no safety term)"
     where = f" (rank {rank} of {world_size})" if world_size > 1 else ""
-    print(f"[train] {mode} on {base_env.num_envs} worlds, device {device}{where}, run directory {run_dir}", flush=True)
+    print(f"[train] {mode} on {base_env.num_envs} worlds, device {device}{where}, run directory "
+          f"{report.shown_path(run_dir)}", flush=True)
     runner = SASDRunner(env, train_cfg, run_dir, device, fingerprint(cfg, env, train_cfg), skill_sampler=sampler,
-                        run_config=OmegaConf.to_container(cfg, resolve=True))
+                        run_config=OmegaConf.to_container(cfg, resolve=True), verbose=verbose,
+                        summary_every=OmegaConf.select(cfg, "log.summary_every", default=None),
+                        keep_checkpoints=OmegaConf.select(cfg, "train.keep_checkpoints", default=None))
     return runner
 
 
 def run(cfg: DictConfig, run_dir: Path) -> None:
     """Build env, skill sampler and runner; resume if asked; train to ``train.max_iterations``."""
+    validate(cfg)
+    t0 = time.perf_counter()
     runner = build_runner(cfg, run_dir)
     if cfg.resume:
         runner.load(str(cfg.resume))
@@ -116,5 +169,26 @@ def run(cfg: DictConfig, run_dir: Path) -> None:
             f"train.max_iterations={max_iterations} is not allowed: the checkpoint already has "
             f"{runner.completed_iterations} iterations; raise train.max_iterations to continue"
         )
-    runner.learn(remaining)
-    print(f"[train] done: {runner.completed_iterations} iterations; checkpoints in {run_dir / 'checkpoints'}")
+    print(f"[train] {remaining} iteration{'s' if remaining != 1 else ''} of {runner.env_steps_per_iteration:,} env steps "
+          f"({runner.cfg['num_steps_per_env']} steps x {runner.env.num_envs} worlds); ready in "
+          f"{time.perf_counter() - t0:.0f} s", flush=True)
+    try:
+        runner.learn(remaining)
+    except KeyboardInterrupt:
+        report.interrupted("[train]", runner, "train")
+        raise
+    if runner.is_main_rank:
+        report.finished("[train]", runner, run_dir, short_run_hint=_short_run_hint(runner))
+
+
+def _short_run_hint(runner) -> str | None:
+    """What to say when the run was far too short to learn anything (a CPU smoke run)."""
+    steps = runner.completed_iterations * runner.env_steps_per_iteration
+    if steps >= SHORT_RUN_ENV_STEPS:
+        return None
+    safety = runner.last_stats.get("Safety/safety_rate", float("nan"))
+    said = (" (no episode has finished yet)" if safety != safety
+            else " (a safety rate of 0 here says nothing about SASD)" if safety == 0 else "")
+    return (f"{steps:,} env steps is far too short to learn skills{said}: this checks that training runs. "
+            "The paper-scale run is about 4096 worlds x 1000 iterations (about 98 M env steps) on a GPU: "
+            "safe-skills train +experiment=sasd_eps005 device=cuda (see docs/sasd.md)")
