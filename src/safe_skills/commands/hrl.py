@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shlex
 import time
 from pathlib import Path
 
@@ -18,8 +19,9 @@ RESUME_SECTIONS = ("env", "sim", "safety", "task", "algo")
 """Settings that define the environment, the task or the learner: a resume must keep them."""
 
 
-def validate(cfg: DictConfig) -> None:
-    """Every check that needs no simulator (run before the run directory is made, and by :func:`run`)."""
+def validate(cfg: DictConfig) -> list[str]:
+    """Every check that needs no simulator (run before the run directory is made, and by :func:`run`).
+    Returns the settings that differ from the resume checkpoint's where ``resume_allow_changes`` lets them."""
     from safe_skills.tasks.box_tasks import TaskCfg
 
     check_device(cfg.device)
@@ -48,26 +50,25 @@ def validate(cfg: DictConfig) -> None:
         from safe_skills.skills.skill_policy import read_skill_checkpoint
 
         read_skill_checkpoint(cfg.skills)
-    if cfg.resume:
-        check_resume(cfg)
+    return check_resume(cfg) if cfg.resume else []
 
 
-def check_resume(cfg: DictConfig) -> None:
+def check_resume(cfg: DictConfig) -> list[str]:
     """Refuse a resume whose environment, task or learner settings differ from the checkpoint's, naming every
-    differing key (``resume_allow_changes=true`` turns the refusal into a warning)."""
+    differing key; with ``resume_allow_changes=true``, returns them (for a warning)."""
     from safe_skills.runners.checkpoints import config_differences, load_checkpoint
 
     payload = load_checkpoint(cfg.resume, map_location="cpu")
     saved = payload.get("run_config") or {}
     diffs = config_differences(saved, OmegaConf.to_container(cfg, resolve=True), RESUME_SECTIONS, ("env.num_envs",))
     if not diffs:
-        return
+        return []
     listing = "\n  ".join(diffs)
     if not cfg.resume_allow_changes:
         raise CheckpointError(
             f"resume={cfg.resume} was trained with other settings; resuming would change the environment, the task "
             f"or the learner:\n  {listing}\nuse the checkpoint's values, or pass resume_allow_changes=true")
-    print(f"[hrl] warning: resuming with settings that differ from the checkpoint's:\n  {listing}", flush=True)
+    return diffs
 
 
 def _mlp_cfg(section: dict, stochastic: bool) -> dict:
@@ -157,23 +158,27 @@ def iterations_for(cfg: DictConfig, runner, device: str) -> int:
 
 def run(cfg: DictConfig, run_dir: Path) -> None:
     """Train the task policy to the iteration budget; resume if asked."""
-    validate(cfg)
+    changes = validate(cfg)
+    if changes:
+        print("[hrl] warning: resuming with settings that differ from the checkpoint's:\n  " + "\n  ".join(changes),
+              flush=True)
     t0 = time.perf_counter()
-    runner, env, _ = build(cfg, run_dir)
-    if cfg.resume:
-        runner.load(str(cfg.resume))
-        print(f"[hrl] resumed from {cfg.resume} after {runner.completed_iterations} iterations", flush=True)
-    total = iterations_for(cfg, runner, runner.device)
-    remaining = total - runner.completed_iterations
-    if remaining <= 0:
-        raise ConfigError(f"train.max_iterations={total} is not allowed: the checkpoint already has "
-                          f"{runner.completed_iterations} iterations; raise it to continue")
+    runner = None
     budget = cfg.train.max_env_steps
     of_budget = f" of the train.max_env_steps budget of {budget:,}" if budget is not None else ""
-    print(f"[hrl] {remaining} iteration{'s' if remaining != 1 else ''} of {runner.env_steps_per_iteration:,} env steps = "
-          f"{remaining * runner.env_steps_per_iteration:,} env steps{of_budget}; ready in "
-          f"{time.perf_counter() - t0:.0f} s", flush=True)
     try:
+        runner, env, _ = build(cfg, run_dir)
+        if cfg.resume:
+            runner.load(str(cfg.resume))
+            print(f"[hrl] resumed from {cfg.resume} after {runner.completed_iterations} iterations", flush=True)
+        total = iterations_for(cfg, runner, runner.device)
+        remaining = total - runner.completed_iterations
+        if remaining <= 0:
+            raise ConfigError(f"train.max_iterations={total} is not allowed: the checkpoint already has "
+                              f"{runner.completed_iterations} iterations; raise it to continue")
+        print(f"[hrl] {remaining} iteration{'s' if remaining != 1 else ''} of {runner.env_steps_per_iteration:,} env "
+              f"steps = {remaining * runner.env_steps_per_iteration:,} env steps{of_budget}; ready in "
+              f"{time.perf_counter() - t0:.0f} s", flush=True)
         runner.learn(remaining, init_at_random_ep_len=False)
     except KeyboardInterrupt:
         report.interrupted("[hrl]", runner, "hrl")
@@ -181,8 +186,8 @@ def run(cfg: DictConfig, run_dir: Path) -> None:
     if runner.is_main_rank:
         done = runner.completed_iterations * runner.env_steps_per_iteration
         note = f"{done:,} env steps done{of_budget}" if budget is not None else None
-        resume = " ".join(["safe-skills hrl", *report.command_overrides(("resume", "hydra.run.dir", "train.max_iterations",
-                                                                           "train.max_env_steps")),
+        kept = report.command_overrides(("resume", "hydra.run.dir", "train.max_iterations", "train.max_env_steps"))
+        resume = " ".join(["safe-skills hrl", *map(shlex.quote, kept),
                            f"resume={report.shown_path(run_dir / 'checkpoints' / 'latest.pt')}",
                            f"train.max_iterations={2 * runner.completed_iterations}"])
         report.finished("[hrl]", runner, run_dir, short_run_hint=note,

@@ -50,18 +50,18 @@ def command_overrides(drop: tuple[str, ...]) -> list[str]:
 
 
 def interrupted(tag: str, runner, command: str) -> None:
-    """After Ctrl-C: where ``interrupted.pt`` went and the command that resumes from it."""
-    if not runner.is_main_rank:
+    """After Ctrl-C: where ``interrupted.pt`` went and the command that resumes from it (``runner`` is None
+    when the interrupt came before it was built)."""
+    if runner is not None and not runner.is_main_rank:
         return
-    path = runner.interrupted_checkpoint
-    total = runner._total_iterations
+    path = runner.interrupted_checkpoint if runner is not None else None
     if path is None:
         print(f"\n{tag} interrupted before the first iteration finished; nothing was saved", flush=True)
         return
     again = command_overrides(("resume", "hydra.run.dir"))
     line = " ".join(["safe-skills", command, *map(shlex.quote, again), f"resume={shown_path(path)}"])
-    print(f"\n{tag} interrupted after {runner.completed_iterations} of {total} iterations; saved {shown_path(path)}\n"
-          f"{tag} to go on from there: {line}", flush=True)
+    print(f"\n{tag} interrupted after {runner.completed_iterations} of {runner.total_iterations} iterations; "
+          f"saved {shown_path(path)}\n{tag} to go on from there: {line}", flush=True)
 
 
 def finished(tag: str, runner, run_dir: Path, short_run_hint: str | None = None,

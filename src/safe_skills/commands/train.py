@@ -61,10 +61,11 @@ def build_train_cfg(cfg: DictConfig) -> dict:
     }
 
 
-def validate(cfg: DictConfig) -> None:
+def validate(cfg: DictConfig) -> list[str]:
     """Every check that needs no simulator: values, the skill schedule, and a resume checkpoint's fit.
 
-    Runs before the run directory is made (and again at the start of :func:`run`)."""
+    Runs before the run directory is made (and again at the start of :func:`run`). Returns the settings
+    that differ from the resume checkpoint's where ``resume_allow_changes`` lets them."""
     check_device(cfg.device)
     check_seed(cfg.seed)
     build_train_cfg(cfg)
@@ -74,27 +75,26 @@ def validate(cfg: DictConfig) -> None:
     from safe_skills.skills import SkillSampler
 
     SkillSampler(1, cfg.skill.dim, cfg.skill.steps_per_skill, env_cfg.episode_length, "cpu")
-    if cfg.resume:
-        check_resume(cfg)
+    return check_resume(cfg) if cfg.resume else []
 
 
-def check_resume(cfg: DictConfig) -> None:
+def check_resume(cfg: DictConfig) -> list[str]:
     """Refuse a resume whose environment, objective or network settings differ from the checkpoint's,
-    naming every differing key (``resume_allow_changes=true`` turns the refusal into a warning)."""
+    naming every differing key; with ``resume_allow_changes=true``, returns them (for a warning)."""
     from safe_skills.runners.checkpoints import CheckpointError, config_differences, load_checkpoint
 
     payload = load_checkpoint(cfg.resume, map_location="cpu")
     saved = payload.get("run_config") or {}
     diffs = config_differences(saved, OmegaConf.to_container(cfg, resolve=True), RESUME_SECTIONS, RESUME_FREE)
     if not diffs:
-        return
+        return []
     listing = "\n  ".join(diffs)
     if not cfg.resume_allow_changes:
         raise CheckpointError(
             f"resume={cfg.resume} was trained with other settings; resuming would change the environment or the "
             f"objective:\n  {listing}\nuse the checkpoint's values (they are in its run's .hydra/config.yaml), or "
             "pass resume_allow_changes=true to resume with these changes")
-    print(f"[train] warning: resuming with settings that differ from the checkpoint's:\n  {listing}", flush=True)
+    return diffs
 
 
 def default_max_iterations(device: str) -> int:
@@ -155,24 +155,28 @@ def build_runner(cfg: DictConfig, run_dir: Path):
 
 def run(cfg: DictConfig, run_dir: Path) -> None:
     """Build env, skill sampler and runner; resume if asked; train to ``train.max_iterations``."""
-    validate(cfg)
+    changes = validate(cfg)
+    if changes:
+        print("[train] warning: resuming with settings that differ from the checkpoint's:\n  " + "\n  ".join(changes),
+              flush=True)
     t0 = time.perf_counter()
-    runner = build_runner(cfg, run_dir)
-    if cfg.resume:
-        runner.load(str(cfg.resume))
-        print(f"[train] resumed from {cfg.resume} after {runner.completed_iterations} iterations "
-              f"(lambda = {runner.alg.multiplier.value:.4f})", flush=True)
-    max_iterations = cfg.train.max_iterations or default_max_iterations(runner.device)
-    remaining = max_iterations - runner.completed_iterations
-    if remaining <= 0:
-        raise ConfigError(
-            f"train.max_iterations={max_iterations} is not allowed: the checkpoint already has "
-            f"{runner.completed_iterations} iterations; raise train.max_iterations to continue"
-        )
-    print(f"[train] {remaining} iteration{'s' if remaining != 1 else ''} of {runner.env_steps_per_iteration:,} env steps "
-          f"({runner.cfg['num_steps_per_env']} steps x {runner.env.num_envs} worlds); ready in "
-          f"{time.perf_counter() - t0:.0f} s", flush=True)
+    runner = None
     try:
+        runner = build_runner(cfg, run_dir)
+        if cfg.resume:
+            runner.load(str(cfg.resume))
+            print(f"[train] resumed from {cfg.resume} after {runner.completed_iterations} iterations "
+                  f"(lambda = {runner.alg.multiplier.value:.4f})", flush=True)
+        max_iterations = cfg.train.max_iterations or default_max_iterations(runner.device)
+        remaining = max_iterations - runner.completed_iterations
+        if remaining <= 0:
+            raise ConfigError(
+                f"train.max_iterations={max_iterations} is not allowed: the checkpoint already has "
+                f"{runner.completed_iterations} iterations; raise train.max_iterations to continue"
+            )
+        print(f"[train] {remaining} iteration{'s' if remaining != 1 else ''} of {runner.env_steps_per_iteration:,} "
+              f"env steps ({runner.cfg['num_steps_per_env']} steps x {runner.env.num_envs} worlds); ready in "
+              f"{time.perf_counter() - t0:.0f} s", flush=True)
         runner.learn(remaining)
     except KeyboardInterrupt:
         report.interrupted("[train]", runner, "train")

@@ -70,6 +70,11 @@ class SASDRunner(OnPolicyRunner):
         return (self.cfg["num_steps_per_env"] * self.env.num_envs * getattr(self.env, "steps_per_skill", 1)
                 * self.gpu_world_size)
 
+    @property
+    def total_iterations(self) -> int:
+        """The iteration count the current (or last) :meth:`learn` call trains to."""
+        return self._total_iterations
+
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = True) -> None:
         """Train for ``num_learning_iterations`` more iterations; Ctrl-C saves ``interrupted.pt``, then re-raises."""
         self._total_iterations = self.completed_iterations + num_learning_iterations
@@ -200,8 +205,11 @@ class SASDRunner(OnPolicyRunner):
         self.completed_iterations = int(payload["iter"])
         self.current_learning_iteration = self.completed_iterations
         self._saved_iteration = self.completed_iterations
-        if self.skill_sampler is not None and "skill_sampler" in payload:
-            self.skill_sampler.load_state_dict(payload["skill_sampler"])
+        sampler_state = payload.get("skill_sampler")
+        if self.skill_sampler is not None and sampler_state is not None:
+            same_worlds = tuple(sampler_state["skills"].shape) == tuple(self.skill_sampler.skills.shape)
+            if same_worlds:  # another world count (env.num_envs) starts from freshly drawn skills
+                self.skill_sampler.load_state_dict(sampler_state)
         return payload.get("infos", {})
 
     def elapsed_training_seconds(self) -> float:
