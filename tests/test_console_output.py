@@ -64,6 +64,14 @@ def test_progress_prints_summaries_at_the_first_every_nth_and_last_iteration():
     assert out.getvalue().splitlines()[0].startswith("[t] iteration 11/30") and len(out.getvalue().splitlines()) == 11
 
 
+def test_without_a_bar_a_quiet_minute_brings_a_line():
+    out = io.StringIO()
+    progress = TrainingProgress("[t]", 0, 1000, live=False, stream=out, heartbeat_seconds=0.0)
+    for k in range(1, 4):
+        progress.update(k, k, 1.0, [], [])
+    assert len(out.getvalue().splitlines()) == 3  # with summary_every = 100, only the heartbeat prints 2 and 3
+
+
 def test_live_line_is_rewritten_in_place_and_fits_the_terminal(monkeypatch):
     monkeypatch.setenv("COLUMNS", "72")
     out = io.StringIO()
@@ -114,7 +122,7 @@ def test_main_job_in_a_pipe_prints_few_plain_lines_and_counts_from_one(tmp_path)
     log_lines = (out / "cli.log").read_text().splitlines()
     stderr_lines = proc.stderr.splitlines()
     assert [line for line in log_lines if line not in stderr_lines] == proc.stdout.splitlines()
-    assert all(line in log_lines for line in stderr_lines)
+    assert [line for line in stderr_lines if line not in log_lines] == [], log_lines
 
 
 def test_main_job_on_a_terminal_has_one_live_progress_line(tmp_path):

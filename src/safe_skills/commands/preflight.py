@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -65,7 +66,8 @@ def run(command: str, overrides: Sequence[str], multirun: bool) -> Preflight:
     cfg = OmegaConf.create(OmegaConf.to_container(full, resolve=False))
     del cfg["hydra"]
     check_known_keys(cfg, reference)
-    created_root = check_can_create(run_dir, key)
+    # under torchrun every rank makes the same directory at once: a probe by one could remove another's
+    created_root = check_can_create(run_dir, key) if int(os.environ.get("WORLD_SIZE", "1")) <= 1 else None
     if not multirun:
         module = importlib.import_module(f"safe_skills.commands.{command}")
         module.validate(cfg)

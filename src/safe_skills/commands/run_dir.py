@@ -96,6 +96,8 @@ def check_can_create(path: Path, key: str) -> Path | None:
                           f"{hint}")
     try:
         path.mkdir(parents=True)
+    except FileExistsError:  # made meanwhile by someone else: it exists, and it is not ours to remove
+        return None
     except OSError as err:
         raise ConfigError(f"{key}={path} is not allowed: the directory cannot be made ({err.strerror}); "
                           f"{hint}") from err

@@ -2,7 +2,9 @@
 
 On a terminal, a progress bar (iteration, env steps, env steps/s, ETA and the run's own numbers) is
 rewritten in place with ``\\r`` after every iteration; when the output is a file or a pipe, no bar is drawn.
-Both print one plain summary line at the first iteration, every ``summary_every`` iterations and at the end.
+Both print one plain summary line at the first iteration, every ``summary_every`` iterations and at the end;
+without a bar, also whenever a minute has passed since the last line, so that a log file shows a long run
+is alive.
 """
 
 from __future__ import annotations
@@ -58,11 +60,12 @@ class TrainingProgress:
     """Progress output of ``total`` iterations, starting after ``start`` already completed ones (resume).
 
     ``summary_every`` is the interval of the plain summary lines (``None``: about ten per run). ``live``
-    draws the bar (``None``: only when the stream is a terminal).
+    draws the bar (``None``: only when the stream is a terminal); without it a line is also printed after
+    ``heartbeat_seconds`` without one.
     """
 
     def __init__(self, tag: str, start: int, total: int, summary_every: int | None = None,
-                 live: bool | None = None, stream: TextIO | None = None) -> None:
+                 live: bool | None = None, stream: TextIO | None = None, heartbeat_seconds: float = 60.0) -> None:
         if summary_every is not None and summary_every < 1:
             raise ValueError(f"summary_every must be >= 1, got {summary_every}")
         self.tag = tag
@@ -71,6 +74,8 @@ class TrainingProgress:
         self._stream = stream
         self.live = self.stream.isatty() if live is None else bool(live)
         self.t0 = time.perf_counter()
+        self.heartbeat_seconds = heartbeat_seconds
+        self._last_line = self.t0
         self._bar_width = 0
         self.summary_lines = 0
 
@@ -83,9 +88,13 @@ class TrainingProgress:
                summary_fields: list[Field]) -> None:
         """Report the end of (1-based) ``iteration`` after ``env_steps`` env steps in all."""
         done = iteration - self.start
-        elapsed = time.perf_counter() - self.t0
+        now = time.perf_counter()
+        elapsed = now - self.t0
         eta = elapsed / done * (self.total - iteration) if done > 0 else float("nan")
-        if iteration == self.start + 1 or iteration % self.summary_every == 0 or iteration >= self.total:
+        quiet_too_long = not self.live and now - self._last_line >= self.heartbeat_seconds
+        if (iteration == self.start + 1 or iteration % self.summary_every == 0 or iteration >= self.total
+                or quiet_too_long):
+            self._last_line = now
             self.clear()
             self.stream.write(self.summary_line(iteration, env_steps, steps_per_second, elapsed, eta,
                                                 summary_fields) + "\n")
