@@ -118,7 +118,8 @@ def test_ctrl_c_saves_interrupted_pt_says_how_to_resume_and_exits_130(tmp_path):
     assert "safe-skills train: interrupted" in stderr
     saved = out / "checkpoints" / "interrupted.pt"
     assert "saved run/checkpoints/interrupted.pt" in stdout  # paths as typed in the directory the user is in
-    assert "resume=run/checkpoints/interrupted.pt" in stdout and "to go on from there: safe-skills train +experiment=sasd_eps005" in stdout
+    assert "resume=run/checkpoints/interrupted.pt" in stdout
+    assert "to go on from there: safe-skills train +experiment=sasd_eps005" in stdout
     ckpt = torch.load(saved, weights_only=True)
     assert ckpt["iter"] >= 1
     assert not (out / "FAILED").exists()

@@ -78,3 +78,31 @@ def make_env(cfg: DictConfig, device: str, seed: int | None = None):
     from safe_skills.envs.ambidex_box_env import AmbidexBoxEnv
 
     return AmbidexBoxEnv(env_cfg, sim_cfg, safety_cfg, device=device, seed=int(cfg.seed if seed is None else seed))
+
+
+def resume_differences(cfg: DictConfig, sections: tuple[str, ...], free: tuple[str, ...], changes: str) -> list[str]:
+    """Settings in ``sections`` (less ``free``) where ``cfg`` differs from its ``resume`` checkpoint's run config.
+
+    Raises :class:`~safe_skills.runners.checkpoints.CheckpointError` listing them unless
+    ``resume_allow_changes``; then returns them for a warning. ``changes`` says what they would change."""
+    from omegaconf import OmegaConf
+
+    from safe_skills.runners.checkpoints import CheckpointError, config_differences, load_checkpoint
+
+    payload = load_checkpoint(cfg.resume, map_location="cpu")
+    saved = payload.get("run_config") or {}
+    diffs = config_differences(saved, OmegaConf.to_container(cfg, resolve=True), sections, free)
+    if diffs and not cfg.resume_allow_changes:
+        listing = "\n  ".join(diffs)
+        raise CheckpointError(
+            f"resume={cfg.resume} was trained with other settings; resuming would change {changes}:\n  {listing}\n"
+            "use the checkpoint's values (they are in its run's .hydra/config.yaml), or pass "
+            "resume_allow_changes=true to resume with these changes")
+    return diffs
+
+
+def warn_resume_changes(tag: str, changes: list[str]) -> None:
+    """Print the settings a resume goes on with although they differ from the checkpoint's."""
+    if changes:
+        print(f"{tag} warning: resuming with settings that differ from the checkpoint's:\n  " + "\n  ".join(changes),
+              flush=True)

@@ -9,7 +9,8 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from safe_skills.commands import report
-from safe_skills.commands.common import check_device, check_seed, env_configs, make_env, resolve_device, seed_everything
+from safe_skills.commands.common import (check_device, check_seed, env_configs, make_env, resolve_device,
+                                        resume_differences, seed_everything, warn_resume_changes)
 from safe_skills.config_utils import ConfigError, from_mapping, require
 from safe_skills.runners.checkpoints import CheckpointError
 
@@ -50,25 +51,10 @@ def validate(cfg: DictConfig) -> list[str]:
         from safe_skills.skills.skill_policy import read_skill_checkpoint
 
         read_skill_checkpoint(cfg.skills)
-    return check_resume(cfg) if cfg.resume else []
-
-
-def check_resume(cfg: DictConfig) -> list[str]:
-    """Refuse a resume whose environment, task or learner settings differ from the checkpoint's, naming every
-    differing key; with ``resume_allow_changes=true``, returns them (for a warning)."""
-    from safe_skills.runners.checkpoints import config_differences, load_checkpoint
-
-    payload = load_checkpoint(cfg.resume, map_location="cpu")
-    saved = payload.get("run_config") or {}
-    diffs = config_differences(saved, OmegaConf.to_container(cfg, resolve=True), RESUME_SECTIONS, ("env.num_envs",))
-    if not diffs:
+    if not cfg.resume:
         return []
-    listing = "\n  ".join(diffs)
-    if not cfg.resume_allow_changes:
-        raise CheckpointError(
-            f"resume={cfg.resume} was trained with other settings; resuming would change the environment, the task "
-            f"or the learner:\n  {listing}\nuse the checkpoint's values, or pass resume_allow_changes=true")
-    return diffs
+    return resume_differences(cfg, RESUME_SECTIONS, ("env.num_envs",), "the environment, the task or the learner")
+
 
 
 def _mlp_cfg(section: dict, stochastic: bool) -> dict:
@@ -158,10 +144,7 @@ def iterations_for(cfg: DictConfig, runner, device: str) -> int:
 
 def run(cfg: DictConfig, run_dir: Path) -> None:
     """Train the task policy to the iteration budget; resume if asked."""
-    changes = validate(cfg)
-    if changes:
-        print("[hrl] warning: resuming with settings that differ from the checkpoint's:\n  " + "\n  ".join(changes),
-              flush=True)
+    warn_resume_changes("[hrl]", validate(cfg))
     t0 = time.perf_counter()
     runner = None
     budget = cfg.train.max_env_steps

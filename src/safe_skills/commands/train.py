@@ -9,7 +9,8 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from safe_skills.commands import report
-from safe_skills.commands.common import check_device, check_seed, env_configs, make_env, resolve_device, seed_everything
+from safe_skills.commands.common import (check_device, check_seed, env_configs, make_env, resolve_device,
+                                        resume_differences, seed_everything, warn_resume_changes)
 from safe_skills.config_utils import ConfigError, require
 
 RESUME_SECTIONS = ("env", "sim", "safety", "skill", "algo", "policy", "value")
@@ -75,26 +76,10 @@ def validate(cfg: DictConfig) -> list[str]:
     from safe_skills.skills import SkillSampler
 
     SkillSampler(1, cfg.skill.dim, cfg.skill.steps_per_skill, env_cfg.episode_length, "cpu")
-    return check_resume(cfg) if cfg.resume else []
-
-
-def check_resume(cfg: DictConfig) -> list[str]:
-    """Refuse a resume whose environment, objective or network settings differ from the checkpoint's,
-    naming every differing key; with ``resume_allow_changes=true``, returns them (for a warning)."""
-    from safe_skills.runners.checkpoints import CheckpointError, config_differences, load_checkpoint
-
-    payload = load_checkpoint(cfg.resume, map_location="cpu")
-    saved = payload.get("run_config") or {}
-    diffs = config_differences(saved, OmegaConf.to_container(cfg, resolve=True), RESUME_SECTIONS, RESUME_FREE)
-    if not diffs:
+    if not cfg.resume:
         return []
-    listing = "\n  ".join(diffs)
-    if not cfg.resume_allow_changes:
-        raise CheckpointError(
-            f"resume={cfg.resume} was trained with other settings; resuming would change the environment or the "
-            f"objective:\n  {listing}\nuse the checkpoint's values (they are in its run's .hydra/config.yaml), or "
-            "pass resume_allow_changes=true to resume with these changes")
-    return diffs
+    return resume_differences(cfg, RESUME_SECTIONS, RESUME_FREE, "the environment or the objective")
+
 
 
 def default_max_iterations(device: str) -> int:
@@ -155,10 +140,7 @@ def build_runner(cfg: DictConfig, run_dir: Path):
 
 def run(cfg: DictConfig, run_dir: Path) -> None:
     """Build env, skill sampler and runner; resume if asked; train to ``train.max_iterations``."""
-    changes = validate(cfg)
-    if changes:
-        print("[train] warning: resuming with settings that differ from the checkpoint's:\n  " + "\n  ".join(changes),
-              flush=True)
+    warn_resume_changes("[train]", validate(cfg))
     t0 = time.perf_counter()
     runner = None
     try:
