@@ -5,7 +5,8 @@
 #   make test    set up .venv on first use, then run the tests (CPU, real physics)
 #
 # Without an NVIDIA driver, torch comes from PyTorch's CPU wheel index, as PyTorch's install instructions
-# say, so that no multi-GB CUDA build is downloaded. TORCH_VERSION= (empty) takes the newest one.
+# say, so that no multi-GB CUDA build is downloaded (only torch itself: its dependencies come with the
+# project's, from the usual index). TORCH_VERSION= (empty) takes the newest one.
 
 PYTHON ?= python3
 VENV ?= .venv
@@ -36,8 +37,8 @@ ifeq ($(HAVE_NVIDIA),yes)
 	$(BIN)/python -m pip install --quiet "$(TORCH_SPEC)"
 else
 	@echo "no NVIDIA driver found: installing the CPU build of torch from $(TORCH_CPU_INDEX)"
-	$(BIN)/python -m pip install --quiet "$(TORCH_SPEC)" --index-url $(TORCH_CPU_INDEX) \
-		|| $(BIN)/python -m pip install --quiet torch --index-url $(TORCH_CPU_INDEX)
+	$(BIN)/python -m pip install --quiet --no-deps "$(TORCH_SPEC)" --index-url $(TORCH_CPU_INDEX) \
+		|| $(BIN)/python -m pip install --quiet --no-deps torch --index-url $(TORCH_CPU_INDEX)
 endif
 	$(BIN)/python -m pip install --quiet -e ".[test]"
 	@touch $@
