@@ -4,6 +4,7 @@ defaults:
   - sim: default
   - safety: default
   - _self_
+  - override hydra/job_logging: none  # safe-skills writes cli.log itself (what the console showed)
 
 device: auto          # auto (cuda when a GPU is visible, else cpu), cpu, cuda or cuda:N
 seed: 0
@@ -14,11 +15,14 @@ rollout:
   std: 0.25           # std of beta / gaussian noise (the skill policy's policy.init_std)
   action_scale: 1.0   # uniform: actions in [-action_scale, action_scale]^14
 
+log:
+  verbose: false      # true: Warp's messages too
+
 hydra:
   run:
     dir: runs/rollout/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: runs/rollout-multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra:job.num}
+    subdir: ${sweep_subdir:${hydra:job.num},${hydra:overrides.task}}  # e.g. 0_seed-1
   job:
     chdir: false

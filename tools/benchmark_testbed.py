@@ -50,7 +50,7 @@ def train_and_judge(experiment: str, seed: int, iterations: int, device: str, ov
     result.update({
         "experiment": experiment, "seed": seed, "iterations": iterations, "overrides": overrides,
         "env_steps": runner.history[-1]["env_steps"], "train_seconds": round(train_s, 1),
-        "train_safety_rate_last10pct": mean("safety_rate"), "lambda_end": runner.history[-1].get("SASD/lambda", 0.0),
+        "train_safety_rate_last10pct": mean("Safety/safety_rate"), "lambda_end": runner.history[-1].get("SASD/lambda", 0.0),
         "lambda_max": max(h.get("SASD/lambda", 0.0) for h in runner.history),
         "mean_q_safe_end": runner.history[-1].get("SASD/mean_q_safe"),
         "discovery_reward_last10pct": mean("SASD/discovery_reward"),

@@ -6,10 +6,10 @@ import json
 import time
 from pathlib import Path
 
-import torch
 from omegaconf import DictConfig, OmegaConf
 
-from safe_skills.commands.common import make_env, resolve_device, seed_everything
+from safe_skills.commands.common import check_device, check_env_config, check_seed, make_env, resolve_device, \
+    seed_everything
 from safe_skills.config_utils import require
 
 NOISES = ("beta", "gaussian", "uniform", "zero")
@@ -23,14 +23,16 @@ class ActionNoise:
     """
 
     def __init__(self, kind: str, std: float, scale: float, shape: tuple[int, int], device: str, seed: int) -> None:
+        import torch
+
         self.kind, self.std, self.scale = kind, float(std), float(scale)
         self.generator = torch.Generator(device=device).manual_seed(int(seed))
         self.actions = torch.zeros(shape, device=device)
         if kind == "beta":
-            c = 0.5 * (1.0 / self.std**2 - 1.0)
-            self.beta = torch.distributions.Beta(torch.full(shape, c, device=device), torch.full(shape, c, device=device))
+            c = torch.full(shape, 0.5 * (1.0 / self.std**2 - 1.0), device=device)
+            self.beta = torch.distributions.Beta(c, c)
 
-    def sample(self) -> torch.Tensor:
+    def sample(self):
         """One step of actions (N, A)."""
         if self.kind == "gaussian":
             self.actions.normal_(0.0, self.std, generator=self.generator).clamp_(-1.0, 1.0)
@@ -41,17 +43,26 @@ class ActionNoise:
         return self.actions
 
 
-def run(cfg: DictConfig, run_dir: Path) -> dict:
-    """Roll out ``rollout.steps`` policy steps of action noise; print and return the statistics."""
+def validate(cfg: DictConfig) -> None:
+    """Every check that needs no simulator (run before the run directory is made, and by :func:`run`)."""
+    check_device(cfg.device)
+    check_seed(cfg.seed)
     r = cfg.rollout
-    steps = r.steps
-    require(isinstance(steps, int) and steps >= 1, "rollout.steps", steps, "an integer >= 1")
+    require(isinstance(r.steps, int) and r.steps >= 1, "rollout.steps", r.steps, "an integer >= 1")
     require(r.noise in NOISES, "rollout.noise", r.noise, " or ".join(NOISES))
     require(isinstance(r.std, (int, float)) and 0.0 < r.std < 1.0, "rollout.std", r.std, "a std in (0, 1)")
-    scale = r.action_scale
-    require(isinstance(scale, (int, float)) and 0.0 <= scale <= 1.0, "rollout.action_scale", scale, "a value in [0, 1]")
+    require(isinstance(r.action_scale, (int, float)) and 0.0 <= r.action_scale <= 1.0, "rollout.action_scale",
+            r.action_scale, "a value in [0, 1]")
+    check_env_config(cfg)
+
+
+def run(cfg: DictConfig, run_dir: Path) -> dict:
+    """Roll out ``rollout.steps`` policy steps of action noise; print and return the statistics."""
+    validate(cfg)
+    r = cfg.rollout
+    steps, scale = r.steps, r.action_scale
     seed_everything(cfg.seed)
-    device = resolve_device(cfg.device)
+    device = resolve_device(cfg.device, bool(cfg.log.verbose))
     t0 = time.perf_counter()
     print(f"[rollout] building {cfg.env.num_envs or 'default number of'} worlds on {device} ...", flush=True)
     env = make_env(cfg, device)
@@ -59,6 +70,8 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
             f"{r.std}", "uniform": f"uniform actions in +-{scale}", "zero": "zero actions"}[r.noise]
     print(f"[rollout] {env.num_envs} worlds ready in {time.perf_counter() - t0:.1f} s; {steps} steps of {what} "
           "(the first step compiles kernels)", flush=True)
+    import torch
+
     noise = ActionNoise(r.noise, r.std, scale, (env.num_envs, env.num_actions), env.device, int(cfg.seed))
     env.safety.reset_totals()
     report_every = max(1, steps // 10)
