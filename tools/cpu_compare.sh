@@ -4,14 +4,14 @@
 # (one core each), then `safe-skills eval` of each final checkpoint (two at a time), one comparison table, and
 # the training curves.
 #
-#   bash tools/cpu_compare.sh OUT_DIR [ITERATIONS=450] [NUM_ENVS=32] [SEED=0] [EXTRA HYDRA OVERRIDES ...]
+#   bash tools/cpu_compare.sh OUT_DIR [ITERATIONS=140] [NUM_ENVS=128] [SEED=0] [EXTRA HYDRA OVERRIDES ...]
 #
 # OUT_DIR/<run>/ holds each training run (TensorBoard events, checkpoints, eval/), OUT_DIR/compare.md the
 # table, OUT_DIR/training_curves.png and OUT_DIR/constraints.png the curves. About 55 minutes at the
 # defaults on 2 cores (2026-12-15).
 set -euo pipefail
 out=${1:?usage: bash tools/cpu_compare.sh OUT_DIR [ITERATIONS] [NUM_ENVS] [SEED] [OVERRIDES...]}
-iterations=${2:-450}; num_envs=${3:-32}; seed=${4:-0}; shift $(( $# < 4 ? $# : 4 ))
+iterations=${2:-140}; num_envs=${3:-128}; seed=${4:-0}; shift $(( $# < 4 ? $# : 4 ))
 here="$(cd "$(dirname "$0")/.." && pwd)"
 mkdir -p "$out"
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 PYTHONUNBUFFERED=1
