@@ -10,13 +10,15 @@ from safe_skills.algorithms.lagrange import LagrangeMultiplier
 from safe_skills.algorithms.safety_actor_term import SafetyActorTerm
 from safe_skills.algorithms.safety_returns import cost_advantages, safety_lambda_returns
 from safe_skills.config_utils import ConfigError
+from safe_skills.algorithms.settings import SASDSettings
 from safe_skills.models import SafetyCritic, SkillDiscriminator
+from safe_skills.models.discriminator import LSDDiscriminator
 from safe_skills.skills import SkillSampler
 
 
 def test_phi_is_1_lipschitz():
     torch.manual_seed(0)
-    disc = SkillDiscriminator(12, 3)
+    disc = LSDDiscriminator(12, 3)
     x = torch.randn(4096, 12)
     for _ in range(30):  # let the spectral-norm power iterations converge (train mode)
         disc(x)
@@ -29,7 +31,7 @@ def test_phi_is_1_lipschitz():
 
 
 def test_reward_matches_hand_computation():
-    disc = SkillDiscriminator(2, 2, hidden_dims=[], constraint="metra_dual")  # phi(s) = W s + c
+    disc = SkillDiscriminator(2, 2, hidden_dims=[])  # no spectral norm: phi(s) = W s + c
     with torch.no_grad():
         disc.phi[0].weight.copy_(torch.tensor([[1.0, 2.0], [0.0, -1.0]]))
         disc.phi[0].bias.copy_(torch.tensor([5.0, -3.0]))
@@ -42,7 +44,7 @@ def test_reward_matches_hand_computation():
 
 def test_discriminator_training_raises_the_reward_along_z():
     torch.manual_seed(1)
-    disc = SkillDiscriminator(12, 2, hidden_dims=[64, 64])
+    disc = LSDDiscriminator(12, 2, hidden_dims=[64, 64])
     opt = torch.optim.Adam(disc.parameters(), lr=1e-3)
     s = torch.randn(512, 12)
     z = torch.nn.functional.normalize(torch.randn(512, 2), dim=-1)
@@ -94,7 +96,7 @@ def test_lambda_rises_falls_and_stays_non_negative():
     assert off.value == 0.0 and off.update(0.9) == 0.0
     for eps in (0.0, 1.0, -0.1, 1.5):
         with pytest.raises(ConfigError, match="algo.epsilon"):
-            LagrangeMultiplier(epsilon=eps)
+            SASDSettings(epsilon=eps)
 
 
 def test_lagrangian_gradient_reaches_the_actor_and_lowers_q_safe():

@@ -1,7 +1,9 @@
-# SASD: PPO on the discovery reward + lambda * E[Q_safe] (Eq. 10).
+# SASD: PPO with a skill-discovery add-on and a safety add-on (Eq. 10). Every key's meaning and check:
+# src/safe_skills/algorithms/settings.py (tests/test_settings.py keeps the two in step).
 name: sasd
 epsilon: 0.05           # bound on the probability of failure, in (0, 1)
-safety_enabled: true    # false: the SD baseline (no safety term, lambda fixed at 0)
+skill_discovery: true   # the skill-discovery add-on (false: PPO on the env's own reward, as the SafeRL baseline)
+safety_enabled: true    # false: the SD baseline (the critic is only monitored, lambda stays 0)
 action_bound_coef: 1.0  # gaussian policy only: penalty on the policy mean beyond the action bound [-1, 1]: coef * E[sum_i max(|mu_i| - 1, 0)^2]
 ppo:
   num_learning_epochs: 5
@@ -18,7 +20,7 @@ ppo:
   max_grad_norm: 1.0
 discriminator:          # phi on the 12-value box pose, 4 x 256
   hidden_dims: [256, 256, 256, 256]
-  constraint: spectral_norm   # spectral_norm (LSD, the paper) or metra_dual (METRA)
+  objective: lsd        # lsd (the paper's: spectrally normalised, 1-Lipschitz phi) or metra (METRA's dual constraint)
   learning_rate: 0.0001
   num_epochs: 2
   num_mini_batches: 4

@@ -1,5 +1,6 @@
 # @package _global_
 # SASD with epsilon = 0.01
+defaults:
+  - sasd
 algo:
   epsilon: 0.01
-  safety_enabled: true

@@ -1,5 +1,6 @@
 # @package _global_
 # SASD with epsilon = 0.1
+defaults:
+  - sasd
 algo:
   epsilon: 0.1
-  safety_enabled: true

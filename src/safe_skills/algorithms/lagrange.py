@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from safe_skills.config_utils import ConfigError
-
 
 class LagrangeMultiplier:
     """lambda <- max(0, lambda + lr * (E[Q_safe] - epsilon)) each iteration (Algorithm 1, line 14).
@@ -25,12 +23,8 @@ class LagrangeMultiplier:
         kd: float = 0.0,
         max_value: float = 100.0,
     ) -> None:
-        if not 0.0 < epsilon < 1.0:
-            raise ConfigError(f"algo.epsilon={epsilon!r} is not allowed: expected a probability in (0, 1)")
-        if init < 0.0:
-            raise ConfigError(f"algo.lagrange.init={init!r} is not allowed: expected a value >= 0")
-        if lr <= 0.0:
-            raise ConfigError(f"algo.lagrange.lr={lr!r} is not allowed: expected a value > 0")
+        """The values are checked once, by :class:`~safe_skills.algorithms.settings.LagrangeSettings` and
+        :class:`~safe_skills.algorithms.settings.SASDSettings`."""
         self.epsilon = float(epsilon)
         self.lr = float(lr)
         self.enabled = bool(enabled)

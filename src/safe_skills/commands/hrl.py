@@ -16,6 +16,10 @@ from safe_skills.runners.checkpoints import CheckpointError
 
 ALGOS = ("hrl", "saferl")
 
+SAFERL_TASK_KEYS = ("num_steps_per_env", "reward_scale", "policy", "value")
+"""Keys of ``algo=saferl`` that belong to this command (the rollout length, the task reward's scale, the networks),
+not to the SASD algorithm it runs."""
+
 RESUME_SECTIONS = ("env", "sim", "safety", "task", "algo")
 """Settings that define the environment, the task or the learner: a resume must keep them."""
 
@@ -34,8 +38,9 @@ def validate(cfg: DictConfig) -> list[str]:
     num_steps = cfg.algo.num_steps_per_env
     require(isinstance(num_steps, int) and num_steps >= 1, "algo.num_steps_per_env", num_steps, "an integer >= 1")
     if name == "saferl":
-        eps = cfg.algo.get("epsilon")
-        require(isinstance(eps, (int, float)) and 0.0 < eps < 1.0, "algo.epsilon", eps, "a probability in (0, 1)")
+        from safe_skills.algorithms.settings import sasd_settings
+
+        sasd_settings(OmegaConf.to_container(cfg.algo, resolve=True), extra_keys=SAFERL_TASK_KEYS)
     elif not cfg.skills:
         raise ConfigError("skills=null is not allowed with algo=hrl: pass skills=PATH, a checkpoint of "
                           "`safe-skills train` (or algo=saferl for the flat baseline, which needs none)")
@@ -85,7 +90,7 @@ def build(cfg: DictConfig, run_dir: Path):
     base_env = make_env(cfg, device)
     task = BoxTask(task_cfg, base_env.num_envs, device, seed=int(cfg.seed))
     num_steps = int(algo.pop("num_steps_per_env"))
-    policy, value, ppo = algo.pop("policy"), algo.pop("value"), algo.pop("ppo")
+    policy, value = algo.pop("policy"), algo.pop("value")
     if name == "hrl":
         fp = ckpt.fingerprint
         state_dim = base_env.get_observations()["policy"].shape[-1]
@@ -99,13 +104,12 @@ def build(cfg: DictConfig, run_dir: Path):
         skills = FrozenSkills(ckpt, device)
         env = HierarchicalSkillEnv(base_env, skills, task, n, reward_scale=float(algo.pop("reward_scale")),
                                    stochastic_skills=bool(algo.pop("stochastic_skills")))
-        algorithm = {"class_name": "PPO", **ppo}
+        algorithm = {"class_name": "PPO", **algo.pop("ppo")}
         identity = {"skills_fingerprint": dict(fp), "steps_per_skill": n}
     else:
         scale = float(algo.pop("reward_scale"))
         env = TaskConditionedEnv(base_env, task, reward_scale=scale)
-        algorithm = {"class_name": "safe_skills.algorithms.sasd:SASD", "safety_enabled": True,
-                     "skill_discovery": False, **ppo, **algo}
+        algorithm = {"class_name": "safe_skills.algorithms.sasd:SASD", **algo}  # SASD's settings, skill_discovery off
         identity = {"state_dim": int(env.state_dim)}
     train_cfg = {
         "num_steps_per_env": num_steps, "save_interval": int(cfg.train.save_interval),

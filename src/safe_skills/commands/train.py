@@ -25,11 +25,12 @@ SHORT_RUN_ENV_STEPS = 1_000_000
 
 def build_train_cfg(cfg: DictConfig) -> dict:
     """The rsl-rl-lib train config (runner, actor, critic, algorithm) from the Hydra config."""
+    from safe_skills.algorithms.settings import sasd_settings
+
     algo = OmegaConf.to_container(cfg.algo, resolve=True)
-    name = algo.pop("name", "sasd")
+    name = algo.get("name", "sasd")
     require(name == "sasd", "algo", name, "sasd for `safe-skills train` (hrl and saferl belong to `safe-skills hrl`)")
-    eps = algo.get("epsilon")
-    require(isinstance(eps, (int, float)) and 0.0 < eps < 1.0, "algo.epsilon", eps, "a probability in (0, 1)")
+    sasd_settings(algo)  # every algorithm key and value checked here, before anything is built
     train = cfg.train
     require(train.max_iterations is None or (isinstance(train.max_iterations, int) and train.max_iterations >= 1),
             "train.max_iterations", train.max_iterations, "an integer >= 1 or null")
@@ -37,7 +38,6 @@ def build_train_cfg(cfg: DictConfig) -> dict:
             train.num_steps_per_env, "an integer >= 1")
     require(isinstance(train.save_interval, int) and train.save_interval >= 1, "train.save_interval",
             train.save_interval, "an integer >= 1")
-    ppo = dict(algo.pop("ppo"))
     distribution = cfg.policy.get("distribution", "beta")
     require(distribution in ("beta", "gaussian"), "policy.distribution", distribution, "beta or gaussian")
     if distribution == "beta":  # bounded to the env's [-1, 1] by construction (rsl-rl-lib's BetaDistribution)
@@ -65,7 +65,7 @@ def build_train_cfg(cfg: DictConfig) -> dict:
             "activation": cfg.value.activation,
             "obs_normalization": True,
         },
-        "algorithm": {"class_name": "safe_skills.algorithms.sasd:SASD", **ppo, **algo},
+        "algorithm": {"class_name": "safe_skills.algorithms.sasd:SASD", **algo},
     }
 
 
@@ -107,7 +107,7 @@ def fingerprint(cfg: DictConfig, env, train_cfg: dict) -> dict:
         "policy_hidden_dims": list(train_cfg["actor"]["hidden_dims"]),
         "value_hidden_dims": list(train_cfg["critic"]["hidden_dims"]),
         "discriminator_hidden_dims": list(cfg.algo.discriminator.hidden_dims),
-        "discriminator_constraint": str(cfg.algo.discriminator.constraint),
+        "discriminator_objective": str(cfg.algo.discriminator.objective),
         "safety_critic_hidden_dims": list(cfg.algo.safety_critic.hidden_dims),
         "safety_enabled": bool(cfg.algo.safety_enabled),
     }

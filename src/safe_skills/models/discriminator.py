@@ -1,4 +1,9 @@
-"""The skill discriminator q_eta(z|s,s') = N(phi(s') - phi(s), I) with a 1-Lipschitz encoder phi (LSD)."""
+"""Skill discriminators q(z|s, s') over a state encoder phi, one class per discovery objective, and their registry.
+
+The paper's discriminator (LSD, Park et al.) is q(z|s, s') = N(phi(s') - phi(s), I) with phi 1-Lipschitz, so
+its log-likelihood reward (Eq. 8) is r = (phi(s') - phi(s))^T z. Another objective is one subclass of
+:class:`SkillDiscriminator` (its ``loss``, and ``reward`` if it differs) and one entry in :data:`OBJECTIVES`.
+"""
 
 from __future__ import annotations
 
@@ -6,10 +11,8 @@ import torch
 from torch import nn
 from torch.nn.utils.parametrizations import spectral_norm
 
-from safe_skills.config_utils import ConfigError
 
-
-def mlp(in_dim: int, hidden: list[int], out_dim: int, activation: type[nn.Module] = nn.ReLU) -> list[nn.Linear | nn.Module]:
+def mlp(in_dim: int, hidden: list[int], out_dim: int, activation: type[nn.Module] = nn.ReLU) -> list[nn.Module]:
     """Layers of a plain MLP (Linear, activation, ..., Linear)."""
     layers: list[nn.Module] = []
     dims = [in_dim, *hidden]
@@ -20,53 +23,66 @@ def mlp(in_dim: int, hidden: list[int], out_dim: int, activation: type[nn.Module
 
 
 class SkillDiscriminator(nn.Module):
-    """State encoder phi on the 12-value box pose and the LSD reward/loss built on it.
+    """phi(s) on the discriminator's input (the AMBIDEX box pose, the testbed's position) and Eqs. 6 and 8 on it."""
 
-    ``constraint="spectral_norm"`` (the paper's LSD discriminator) normalises every layer spectrally, so
-    phi is 1-Lipschitz (ReLU is 1-Lipschitz). ``constraint="metra_dual"`` instead leaves the layers free and
-    enforces ||phi(s') - phi(s)|| <= 1 on the data through a learned multiplier (METRA).
-    """
-
-    def __init__(
-        self,
-        input_dim: int,
-        skill_dim: int,
-        hidden_dims: list[int] | tuple[int, ...] = (256, 256, 256, 256),
-        constraint: str = "spectral_norm",
-        metra_slack: float = 1e-3,
-    ) -> None:
+    def __init__(self, input_dim: int, skill_dim: int, hidden_dims: list[int] | tuple[int, ...] = (256,) * 4) -> None:
         super().__init__()
-        if constraint not in ("spectral_norm", "metra_dual"):
-            raise ConfigError(
-                f"algo.discriminator.constraint={constraint!r} is not allowed: expected spectral_norm or metra_dual"
-            )
-        self.constraint = constraint
         self.input_dim, self.skill_dim = input_dim, skill_dim
-        layers = mlp(input_dim, list(hidden_dims), skill_dim)
-        if constraint == "spectral_norm":
-            layers = [spectral_norm(layer) if isinstance(layer, nn.Linear) else layer for layer in layers]
-        self.phi = nn.Sequential(*layers)
-        self.metra_slack = metra_slack
-        # log of the METRA multiplier (unused with spectral_norm)
-        self.log_dual = nn.Parameter(torch.zeros(()), requires_grad=constraint == "metra_dual")
+        self.phi = nn.Sequential(*self.encoder_layers(mlp(input_dim, list(hidden_dims), skill_dim)))
 
-    def forward(self, box_pose: torch.Tensor) -> torch.Tensor:
+    def encoder_layers(self, layers: list[nn.Module]) -> list[nn.Module]:
+        """The encoder's layers as the objective wants them (unchanged here)."""
+        return layers
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
         """phi(s)."""
-        return self.phi(box_pose)
+        return self.phi(state)
 
-    def reward(self, box_pose: torch.Tensor, next_box_pose: torch.Tensor, skill: torch.Tensor) -> torch.Tensor:
-        """r = (phi(s') - phi(s))^T z (Eq. 8 with the LSD discriminator), shape (...,)."""
-        return ((self(next_box_pose) - self(box_pose)) * skill).sum(-1)
+    def reward(self, state: torch.Tensor, next_state: torch.Tensor, skill: torch.Tensor) -> torch.Tensor:
+        """r(s, s', z) = log q(z|s, s') + const = (phi(s') - phi(s))^T z (Eq. 8 with the LSD discriminator), (...,)."""
+        return ((self(next_state) - self(state)) * skill).sum(-1)
 
-    def loss(self, box_pose: torch.Tensor, next_box_pose: torch.Tensor, skill: torch.Tensor) -> torch.Tensor:
-        """Negative of Eq. 6 (up to constants): -E[(phi(s') - phi(s))^T z], plus METRA's dual term."""
-        dphi = self(next_box_pose) - self(box_pose)
+    def loss(self, state: torch.Tensor, next_state: torch.Tensor, skill: torch.Tensor) -> torch.Tensor:
+        """The discriminator's loss, minus Eq. 6 up to constants: -E[(phi(s') - phi(s))^T z]."""
+        return -self.reward(state, next_state, skill).mean()
+
+
+class LSDDiscriminator(SkillDiscriminator):
+    """LSD (the paper's choice, IV): every layer spectrally normalised, so phi is 1-Lipschitz (ReLU is too) and the
+    reward prefers skills that travel far in the state space rather than ones that are merely distinguishable."""
+
+    def encoder_layers(self, layers: list[nn.Module]) -> list[nn.Module]:
+        """Every Linear layer under spectral normalisation."""
+        return [spectral_norm(layer) if isinstance(layer, nn.Linear) else layer for layer in layers]
+
+
+class METRADiscriminator(SkillDiscriminator):
+    """METRA (Park et al. 2024): free layers, and ||phi(s') - phi(s)||^2 <= 1 on the data through a learned
+    multiplier (its log is ``log_dual``), which maximises objective + dual * min(slack, 1 - ||dphi||^2)."""
+
+    def __init__(self, input_dim: int, skill_dim: int, hidden_dims: list[int] | tuple[int, ...] = (256,) * 4,
+                 slack: float = 1e-3) -> None:
+        super().__init__(input_dim, skill_dim, hidden_dims)
+        self.slack = slack
+        self.log_dual = nn.Parameter(torch.zeros(()))
+
+    def loss(self, state: torch.Tensor, next_state: torch.Tensor, skill: torch.Tensor) -> torch.Tensor:
+        """The encoder's loss (Eq. 6 plus the dual term) and the multiplier's loss, summed."""
+        dphi = self(next_state) - self(state)
         objective = (dphi * skill).sum(-1)
-        if self.constraint == "spectral_norm":
-            return -objective.mean()
-        # METRA: maximise objective + lambda * min(slack, 1 - ||dphi||^2); lambda learns the constraint.
-        dual = self.log_dual.exp()
-        violation = torch.clamp(1.0 - dphi.pow(2).sum(-1), max=self.metra_slack)
-        encoder_loss = -(objective + dual.detach() * violation).mean()
+        violation = torch.clamp(1.0 - dphi.pow(2).sum(-1), max=self.slack)
+        encoder_loss = -(objective + self.log_dual.exp().detach() * violation).mean()
         dual_loss = (self.log_dual.exp() * violation.detach()).mean()
         return encoder_loss + dual_loss
+
+
+OBJECTIVES: dict[str, type[SkillDiscriminator]] = {"lsd": LSDDiscriminator, "metra": METRADiscriminator}
+"""Skill-discovery objectives by name (``algo.discriminator.objective``)."""
+
+
+def build_discriminator(objective: str, input_dim: int, skill_dim: int,
+                        hidden_dims: list[int] | tuple[int, ...]) -> SkillDiscriminator:
+    """The discriminator of ``objective`` (a key of :data:`OBJECTIVES`), for training and for frozen skills alike."""
+    if objective not in OBJECTIVES:
+        raise ValueError(f"unknown skill-discovery objective {objective!r}; known: {', '.join(OBJECTIVES)}")
+    return OBJECTIVES[objective](input_dim, skill_dim, hidden_dims)

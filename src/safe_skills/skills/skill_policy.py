@@ -10,7 +10,7 @@ from tensordict import TensorDict
 from torch import nn
 
 from rsl_rl.models import MLPModel
-from safe_skills.models.discriminator import SkillDiscriminator
+from safe_skills.models.discriminator import build_discriminator
 from safe_skills.runners.checkpoints import CheckpointError, load_checkpoint
 
 SKILLS_FORMAT = "safe-skills/sasd-1"
@@ -47,6 +47,20 @@ class SkillCheckpoint:
         return f"SASD eps={algo.get('epsilon'):g}" if algo.get("safety_enabled", True) else "SD"
 
 
+_OLD_OBJECTIVE_NAMES = {"spectral_norm": "lsd", "metra_dual": "metra"}
+
+
+def _upgrade(payload: dict) -> None:
+    """Checkpoints written before the objective registry named the discriminator's constraint instead of its
+    objective and stored METRA's multiplier for LSD too: read them as the registry's discriminators."""
+    fp = payload["fingerprint"]
+    if "discriminator_objective" not in fp and "discriminator_constraint" in fp:
+        fp["discriminator_objective"] = _OLD_OBJECTIVE_NAMES[fp["discriminator_constraint"]]
+        if fp["discriminator_objective"] == "lsd":
+            payload["discriminator_state_dict"].pop("log_dual", None)
+    fp.setdefault("discovery_dim", 12)  # before the point-mass testbed: the AMBIDEX box pose
+
+
 def read_skill_checkpoint(path: str | Path) -> SkillCheckpoint:
     """Load and check a checkpoint written by ``safe-skills train`` (CPU tensors, ``weights_only``)."""
     payload = load_checkpoint(path, map_location="cpu")
@@ -57,6 +71,7 @@ def read_skill_checkpoint(path: str | Path) -> SkillCheckpoint:
     for key in ("actor_state_dict", "discriminator_state_dict", "run_config", "model_cfg"):
         if key not in payload:
             raise CheckpointError(f"checkpoint {path} lacks {key!r}; write it with this version of `safe-skills train`")
+    _upgrade(payload)
     return SkillCheckpoint(Path(path), payload, payload["run_config"], fp)
 
 
@@ -76,8 +91,8 @@ class FrozenSkills(nn.Module):
         example = TensorDict({"policy": torch.zeros(1, self.state_dim + self.skill_dim)}, batch_size=[1])
         self.actor = MLPModel(example, {"actor": ["policy"]}, "actor", self.num_actions, **actor_cfg)
         self.actor.load_state_dict(ckpt.payload["actor_state_dict"])
-        self.discriminator = SkillDiscriminator(
-            int(fp.get("discovery_dim", 12)), self.skill_dim, fp["discriminator_hidden_dims"], constraint=fp["discriminator_constraint"]
+        self.discriminator = build_discriminator(  # the factory SASD's skill-discovery add-on builds with
+            fp["discriminator_objective"], int(fp["discovery_dim"]), self.skill_dim, fp["discriminator_hidden_dims"]
         )
         self.discriminator.load_state_dict(ckpt.payload["discriminator_state_dict"])
         self.to(device)
