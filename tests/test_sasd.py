@@ -60,13 +60,16 @@ def test_discriminator_training_raises_the_reward_along_z():
     assert after > before + 0.03 and after <= 0.1 + 1e-2  # 1-Lipschitz caps it at |s' - s| = 0.1
 
 
-def test_safety_critic_target():
+def test_safety_critic_one_step_target_is_eq_4():
+    """I(s) + (1 - I(s)) gamma Qbar(s', a'): an unsafe state is absorbing (1), an episode end bootstraps from s'
+    (a truncation), an unsafe s' (a failure, or a fault, which SASD records as one) is worth 1."""
     gamma = 0.9
-    q_next = torch.tensor([0.5, 0.5, 0.5, 0.2])
-    unsafe = torch.tensor([1.0, 0.0, 0.0, 1.0])
-    bootstrap = torch.tensor([1.0, 1.0, 0.0, 0.0])  # truncation bootstraps; a fault ends without one
-    target = SafetyCritic.bellman_target(unsafe, q_next, bootstrap, gamma)
-    assert target.tolist() == pytest.approx([1.0, 0.45, 0.0, 1.0])
+    q_next = torch.tensor([[0.5, 0.5, 0.5, 0.2]])
+    unsafe = torch.tensor([[1.0, 0.0, 0.0, 0.0]])
+    next_unsafe = torch.tensor([[1.0, 0.0, 0.0, 1.0]])
+    dones = torch.tensor([[0.0, 0.0, 1.0, 1.0]])  # world 2 truncated at T, world 3 faulted
+    target = safety_lambda_returns(unsafe, next_unsafe, dones, q_next, gamma, lam=0.0)
+    assert target.squeeze(0).tolist() == pytest.approx([1.0, 0.45, 0.45, 0.9])
 
 
 def test_safety_critic_output_is_tanh_bounded_and_target_is_delayed():

@@ -47,16 +47,6 @@ class SafetyCritic(nn.Module):
         u = self.target(torch.cat([state, action.clamp(-1.0, 1.0)], dim=-1)).squeeze(-1)
         return torch.tanh(u).clamp(min=0.0)
 
-    @staticmethod
-    def bellman_target(
-        unsafe: torch.Tensor, next_value: torch.Tensor, bootstrap: torch.Tensor, gamma: float
-    ) -> torch.Tensor:
-        """I(s) + (1 - I(s)) * gamma * Qbar(s', a') (Eq. 4); ``bootstrap`` = 0 ends the episode without one.
-
-        An unsafe state is absorbing: its target is 1 whatever follows.
-        """
-        return unsafe + (1.0 - unsafe) * gamma * bootstrap * next_value
-
     @torch.no_grad()
     def update_target(self, tau: float) -> None:
         """Qbar <- (1 - tau) Qbar + tau Q."""
