@@ -10,13 +10,15 @@ from safe_skills.algorithms.lagrange import LagrangeMultiplier
 from safe_skills.algorithms.safety_actor_term import SafetyActorTerm
 from safe_skills.algorithms.safety_returns import cost_advantages, safety_lambda_returns
 from safe_skills.config_utils import ConfigError
+from safe_skills.algorithms.settings import SASDSettings
 from safe_skills.models import SafetyCritic, SkillDiscriminator
+from safe_skills.models.discriminator import LSDDiscriminator
 from safe_skills.skills import SkillSampler
 
 
 def test_phi_is_1_lipschitz():
     torch.manual_seed(0)
-    disc = SkillDiscriminator(12, 3)
+    disc = LSDDiscriminator(12, 3)
     x = torch.randn(4096, 12)
     for _ in range(30):  # let the spectral-norm power iterations converge (train mode)
         disc(x)
@@ -29,7 +31,7 @@ def test_phi_is_1_lipschitz():
 
 
 def test_reward_matches_hand_computation():
-    disc = SkillDiscriminator(2, 2, hidden_dims=[], constraint="metra_dual")  # phi(s) = W s + c
+    disc = SkillDiscriminator(2, 2, hidden_dims=[])  # no spectral norm: phi(s) = W s + c
     with torch.no_grad():
         disc.phi[0].weight.copy_(torch.tensor([[1.0, 2.0], [0.0, -1.0]]))
         disc.phi[0].bias.copy_(torch.tensor([5.0, -3.0]))
@@ -42,7 +44,7 @@ def test_reward_matches_hand_computation():
 
 def test_discriminator_training_raises_the_reward_along_z():
     torch.manual_seed(1)
-    disc = SkillDiscriminator(12, 2, hidden_dims=[64, 64])
+    disc = LSDDiscriminator(12, 2, hidden_dims=[64, 64])
     opt = torch.optim.Adam(disc.parameters(), lr=1e-3)
     s = torch.randn(512, 12)
     z = torch.nn.functional.normalize(torch.randn(512, 2), dim=-1)
@@ -58,13 +60,16 @@ def test_discriminator_training_raises_the_reward_along_z():
     assert after > before + 0.03 and after <= 0.1 + 1e-2  # 1-Lipschitz caps it at |s' - s| = 0.1
 
 
-def test_safety_critic_target():
+def test_safety_critic_one_step_target_is_eq_4():
+    """I(s) + (1 - I(s)) gamma Qbar(s', a'): an unsafe state is absorbing (1), an episode end bootstraps from s'
+    (a truncation), an unsafe s' (a failure, or a fault, which SASD records as one) is worth 1."""
     gamma = 0.9
-    q_next = torch.tensor([0.5, 0.5, 0.5, 0.2])
-    unsafe = torch.tensor([1.0, 0.0, 0.0, 1.0])
-    bootstrap = torch.tensor([1.0, 1.0, 0.0, 0.0])  # truncation bootstraps; a fault ends without one
-    target = SafetyCritic.bellman_target(unsafe, q_next, bootstrap, gamma)
-    assert target.tolist() == pytest.approx([1.0, 0.45, 0.0, 1.0])
+    q_next = torch.tensor([[0.5, 0.5, 0.5, 0.2]])
+    unsafe = torch.tensor([[1.0, 0.0, 0.0, 0.0]])
+    next_unsafe = torch.tensor([[1.0, 0.0, 0.0, 1.0]])
+    dones = torch.tensor([[0.0, 0.0, 1.0, 1.0]])  # world 2 truncated at T, world 3 faulted
+    target = safety_lambda_returns(unsafe, next_unsafe, dones, q_next, gamma, lam=0.0)
+    assert target.squeeze(0).tolist() == pytest.approx([1.0, 0.45, 0.45, 0.9])
 
 
 def test_safety_critic_output_is_tanh_bounded_and_target_is_delayed():
@@ -94,7 +99,7 @@ def test_lambda_rises_falls_and_stays_non_negative():
     assert off.value == 0.0 and off.update(0.9) == 0.0
     for eps in (0.0, 1.0, -0.1, 1.5):
         with pytest.raises(ConfigError, match="algo.epsilon"):
-            LagrangeMultiplier(epsilon=eps)
+            SASDSettings(epsilon=eps)
 
 
 def test_lagrangian_gradient_reaches_the_actor_and_lowers_q_safe():
