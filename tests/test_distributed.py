@@ -35,9 +35,9 @@ def _worker(rank: int, world_size: int, port: int, out_dir: str) -> None:
     alg = runner.alg
     state = {f"actor.{k}": v for k, v in alg.actor.state_dict().items()}
     state |= {f"critic.{k}": v for k, v in alg.critic.state_dict().items()}
-    state |= {f"discriminator.{k}": v for k, v in alg.discriminator.state_dict().items()}
-    state |= {f"safety_critic.{k}": v for k, v in alg.safety_critic.state_dict().items()}
-    state["lambda"] = torch.tensor(alg.multiplier.value)
+    state |= {f"discriminator.{k}": v for k, v in alg.discovery.discriminator.state_dict().items()}
+    state |= {f"safety_critic.{k}": v for k, v in alg.safety.critic.state_dict().items()}
+    state["lambda"] = torch.tensor(alg.safety.multiplier.value)
     state["learning_rate"] = torch.tensor(alg.learning_rate)
     torch.save({"state": state, "observations": runner.env.get_observations()["state"].clone()},
                Path(out_dir) / f"rank{rank}.pt")

@@ -191,7 +191,7 @@ def test_storage_keeps_the_observation_that_chose_the_action(tmp_path):
                 assert torch.equal(alg.storage.observations[key][t], value), (t, key)
             # the skill changes every step here (n = 1), and s_{t+1} differs from s_t
             assert not torch.equal(alg.storage.observations["skill"][t], obs["skill"])
-            assert not torch.equal(alg.storage.observations["discovery"][t], alg.next_discovery[t])
+            assert not torch.equal(alg.storage.observations["discovery"][t], alg.extras.next_discovery[t])
 
 
 def test_logit_actor_term_keeps_a_gradient_where_q_safe_saturates():

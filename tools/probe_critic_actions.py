@@ -52,14 +52,14 @@ def probe(decimation: int, worlds: int, seconds: float, num_actions: int, seed: 
                 actions = alg.act(obs)
                 obs, rewards, dones, extras = env.step(actions)
                 alg.process_env_step(obs, rewards, dones, extras)
-        alg._train_safety_critic()
+        alg.safety.update_critic(alg.storage, alg.extras, alg.actor)
         states = alg.storage.observations["state"].flatten(0, 1).clone()
         alg.storage.clear()
     summary = env.unwrapped.safety.totals_summary()
     with torch.no_grad():
         generator = torch.Generator().manual_seed(seed)
         actions = torch.rand(num_actions, states.shape[0], env.num_actions, generator=generator) * 2 - 1
-        q = torch.stack([alg.safety_critic(states, a) for a in actions])  # (A, S)
+        q = torch.stack([alg.safety.critic(states, a) for a in actions])  # (A, S)
     return {
         "decimation": decimation, "policy_hz": rate, "worlds": worlds, "simulated_s": seconds,
         "untrained_safety_rate": summary["safety_rate"], "episodes": summary["episodes"],

@@ -158,7 +158,7 @@ def run(cfg: DictConfig, run_dir: Path) -> None:
         if cfg.resume:
             runner.load(str(cfg.resume))
             print(f"[train] resumed from {cfg.resume} after {runner.completed_iterations} iterations "
-                  f"(lambda = {runner.alg.multiplier.value:.4f})", flush=True)
+                  f"(lambda = {runner.alg.safety.multiplier.value:.4f})", flush=True)
         max_iterations = cfg.train.max_iterations or default_max_iterations(runner.device)
         remaining = max_iterations - runner.completed_iterations
         if remaining <= 0:
