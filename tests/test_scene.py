@@ -46,7 +46,7 @@ def test_torque_mode_is_bit_for_bit_the_scene_of_2c1788e():
 
 def test_impedance_law_holds_home_and_tracks_a_target_like_its_stiffness():
     env = make_env(num_envs=2, deterministic_reset=True, decimation=8)
-    assert env.control_hz == pytest.approx(25.0)
+    assert 1.0 / env.control_dt == pytest.approx(25.0)  # the policy rate
     # gains from the joint inertias at home: every joint a critically damped 1.5 Hz oscillator
     omega = 2 * np.pi * 1.5
     assert np.allclose(env.stiffness, env.joint_inertia * omega**2)

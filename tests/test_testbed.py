@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import pytest
 import torch
 
@@ -56,9 +54,9 @@ def test_a_violation_between_two_policy_steps_counts():
                          safety=PointMassSafetyCfg(region=RegionCfg(radius=0.3), speed=SpeedCfg(enabled=False)))
     with torch.inference_mode():
         _, _, _, out = env.step(torch.tensor([[0.5, 0.0]]))
-        assert out["unsafe"].item() == 0.0 and env.positions()[0, 0].item() == pytest.approx(0.25, abs=0.01)
+        assert out["unsafe"].item() == 0.0 and env.get_observations()["position"][0, 0].item() == pytest.approx(0.25, abs=0.01)
         _, _, _, back = env.step(torch.tensor([[-1.0, 0.0]]))
-    assert env.positions()[0, 0].item() == pytest.approx(0.25, abs=0.01)
+    assert env.get_observations()["position"][0, 0].item() == pytest.approx(0.25, abs=0.01)
     assert back["unsafe"].item() == 1.0
 
 
@@ -69,7 +67,6 @@ def test_bad_testbed_config_names_the_key():
         PointMassSafetyCfg(speed=SpeedCfg(max_speed=0.0))
     with pytest.raises(ConfigError, match="env.name"):
         PointMassCfg(name="ambidex_box")
-    assert PointMassCfg().top_speed == pytest.approx(0.5) and math.isinf(PointMassCfg(damping=0.0).top_speed)
 
 
 @pytest.mark.slow

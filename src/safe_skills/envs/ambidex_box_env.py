@@ -88,11 +88,6 @@ class AmbidexBoxEnv(WarpVecEnv):
             self._allocate()
             self.reset()
 
-    @property
-    def control_hz(self) -> float:
-        """The policy rate, sim.physics_hz / env.decimation."""
-        return 1.0 / self.control_dt
-
     # ------------------------------------------------------------------------------------------
     # construction
 

@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
-    "DEFAULT_URDF",
     "HOME_POSE",
     "JOINT_NAMES",
     "PAD_LINKS",
@@ -55,9 +54,6 @@ def default_urdf_path() -> Path:
     except (ModuleNotFoundError, TypeError, ValueError, AttributeError, OSError):
         pass
     return Path(__file__).resolve().parents[3] / "robots" / _URDF_RELPATH
-
-
-DEFAULT_URDF: Path = default_urdf_path()
 
 
 @dataclass(frozen=True, eq=False)

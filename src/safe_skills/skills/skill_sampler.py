@@ -34,7 +34,6 @@ class SkillSampler:
         self.num_envs = num_envs
         self.skill_dim = skill_dim
         self.steps_per_skill = steps_per_skill
-        self.horizon = horizon
         self.device = torch.device(device)
         self.generator = torch.Generator(device=self.device).manual_seed(int(seed) + 7777)
         self.skills = sample_unit_sphere(num_envs, skill_dim, self.device, self.generator)

@@ -127,7 +127,6 @@ class HierarchicalSkillEnv:
         dev = torch.device(self.device)
         self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long, device=dev)
         self.outcomes = _EpisodeOutcomes(self.num_envs, dev)
-        self.low_level_steps = 0
         self.task.resample(env.get_observations()["box_pose"])
         self._obs = self._compose(env.get_observations())
 
@@ -179,7 +178,6 @@ class HierarchicalSkillEnv:
             timed_out |= first_end & extras["time_outs"].to(torch.bool)
             ended |= done
             self.task.resample(env_obs["box_pose"], first_end)
-        self.low_level_steps += self.steps_per_skill
         self.episode_length_buf += 1
         self.episode_length_buf.masked_fill_(ended, 0)
         self._obs = self._compose(env_obs)

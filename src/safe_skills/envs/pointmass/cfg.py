@@ -74,8 +74,3 @@ class PointMassCfg:
         require(self.reset_radius >= 0.0, "env.reset_radius", self.reset_radius, "a radius >= 0 m")
         require(self.reset_radius < self.safety.region.radius, "env.reset_radius", self.reset_radius,
                 f"a radius below env.safety.region.radius ({self.safety.region.radius}): s_0 must be safe")
-
-    @property
-    def top_speed(self) -> float:
-        """The terminal speed under full force, force_gain / damping (m/s)."""
-        return self.force_gain / self.damping if self.damping > 0 else float("inf")

@@ -92,10 +92,6 @@ class PointMassEnv(WarpVecEnv):
         """Size of the policy observation (the safety critic's state)."""
         return K.OBS_DIM
 
-    def positions(self) -> torch.Tensor:
-        """(N, 2) current positions (a device view)."""
-        return wp.to_torch(self._position)
-
     def _step_kernels(self) -> None:
         n, dev = self.num_envs, self._wp_device
         self.safety.begin_step()
