@@ -10,7 +10,6 @@ import torch
 
 from safe_skills.config_utils import ConfigError
 from safe_skills.envs.ambidex_box_cfg import EnvCfg, SafetyCfg, SimCfg
-from safe_skills.envs.kernels import BOX_POSE_DIM, OBS_DIM
 
 from conftest import make_env
 
@@ -31,7 +30,7 @@ def test_observation_groups_shapes_and_ranges():
     env = make_env(num_envs=3)
     obs = env.get_observations()
     assert obs.batch_size == torch.Size([3])
-    assert obs["policy"].shape == (3, OBS_DIM) and obs["box_pose"].shape == (3, BOX_POSE_DIM)
+    assert obs["policy"].shape == (3, 46) and obs["box_pose"].shape == (3, 12)
     policy = obs["policy"]
     # box on the table near its home position, rotation a proper rotation matrix (yaw only)
     pos = policy[:, :3]

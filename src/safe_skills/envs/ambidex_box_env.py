@@ -44,7 +44,7 @@ class AmbidexBoxEnv(WarpVecEnv):
 
     Observation groups (``TensorDict`` with ``batch_size=[num_envs]``):
 
-    - ``policy`` (46): box position (3, m, relative to the world origin), box rotation matrix (9, row
+    - ``policy`` (46 for the 14 joints): box position (3, m, relative to the world origin), box rotation matrix (9, row
       major), box linear (3, m/s) and angular (3, rad/s) velocity, joint positions normalised to [-1, 1]
       over their ranges (14) and joint velocities divided by their speed limits (14);
     - ``box_pose`` (12): the box position and rotation matrix, the skill discriminator's input.
@@ -216,9 +216,9 @@ class AmbidexBoxEnv(WarpVecEnv):
         self._fault_totals = zeros(2, wp.int32)  # [non-finite, overflow]
         self._nonfinite_actions = zeros(1, wp.int32)
         self._saturated = zeros(1, wp.int32)  # (world, joint, physics step) triples with a clamped torque, this step
-        self._obs = zeros((n, K.OBS_DIM), wp.float32)
+        self._obs = zeros((n, self.state_dim), wp.float32)
         self._box_pose = zeros((n, K.BOX_POSE_DIM), wp.float32)
-        self._next_obs = zeros((n, K.OBS_DIM), wp.float32)
+        self._next_obs = zeros((n, self.state_dim), wp.float32)
         self._next_box_pose = zeros((n, K.BOX_POSE_DIM), wp.float32)
 
         t = wp.to_torch
@@ -242,8 +242,8 @@ class AmbidexBoxEnv(WarpVecEnv):
 
     @property
     def state_dim(self) -> int:
-        """Size of the policy observation (the safety critic's state)."""
-        return K.OBS_DIM
+        """Size of the policy observation (the safety critic's state), from the robot's joint count."""
+        return K.policy_obs_dim(self.num_actions)
 
     # ------------------------------------------------------------------------------------------
     # the step, as a sequence of device launches (capturable)

@@ -8,10 +8,19 @@ from __future__ import annotations
 
 import warp as wp
 
-OBS_DIM = 46
-"""Policy observation: box position (3), rotation matrix (9), linear (3) and angular (3) velocity,
-normalised joint positions (14) and velocities (14)."""
-BOX_POSE_DIM = 12
+BOX_POSE_DIM = 3 + 9
+"""The box pose: its position (3) and its rotation matrix (9, row-major); the first entries of the policy
+observation."""
+BOX_TWIST_DIM = 3 + 3
+"""The box's linear and angular velocity, after the pose in the policy observation."""
+JOINTS_START = BOX_POSE_DIM + BOX_TWIST_DIM
+"""Where the robot's joints start in the policy observation: positions, then velocities."""
+
+
+def policy_obs_dim(num_joints: int) -> int:
+    """Size of the policy observation of a robot with ``num_joints`` joints: box pose and twist, then the
+    normalised position and velocity of every joint."""
+    return JOINTS_START + 2 * num_joints
 
 FAULT_NONFINITE = 1
 FAULT_OVERFLOW = 2
@@ -251,7 +260,7 @@ def observe_kernel(
     obs: wp.array2d(dtype=wp.float32),
     box_pose: wp.array2d(dtype=wp.float32),
 ):
-    """Write the 46-value policy observation and the 12-value box pose of every world."""
+    """Write the policy observation (see :func:`policy_obs_dim`) and the box pose of every world."""
     w = wp.tid()
     X = body_q[w, box_body]
     p = wp.transform_get_translation(X) - env_origin[w]
@@ -264,10 +273,11 @@ def observe_kernel(
         for k in range(3):
             obs[w, 3 + 3 * i + k] = R[i, k]
             box_pose[w, 3 + 3 * i + k] = R[i, k]
-        obs[w, 12 + i] = v[i]
-        obs[w, 15 + i] = omega[i]
-    for j in range(joint_lower.shape[0]):
+        obs[w, BOX_POSE_DIM + i] = v[i]
+        obs[w, BOX_POSE_DIM + 3 + i] = omega[i]
+    num_joints = joint_lower.shape[0]
+    for j in range(num_joints):
         lo = joint_lower[j]
         hi = joint_upper[j]
-        obs[w, 18 + j] = 2.0 * (joint_q[w, robot_q_start + j] - 0.5 * (lo + hi)) / (hi - lo)
-        obs[w, 32 + j] = joint_qd[w, robot_qd_start + j] / velocity_limit[j]
+        obs[w, JOINTS_START + j] = 2.0 * (joint_q[w, robot_q_start + j] - 0.5 * (lo + hi)) / (hi - lo)
+        obs[w, JOINTS_START + num_joints + j] = joint_qd[w, robot_qd_start + j] / velocity_limit[j]
