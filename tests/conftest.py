@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from safe_skills.envs.ambidex_box_cfg import ActionCfg, EnvCfg, ResetCfg, SafetyCfg, SimCfg
+from safe_skills.envs.ambidex_box_cfg import ActionCfg, EnvCfg, ResetCfg, SimCfg
 
 NOISE_FREE_RESET = ResetCfg(joint_noise=0.0, box_x_noise=0.0, box_y_noise=0.0, box_yaw_noise=0.0,
                             box_yaw_quarter_turns=False)
@@ -15,6 +15,7 @@ def make_env(num_envs: int = 4, seed: int = 0, deterministic_reset: bool = False
              **safety_overrides):
     """An AmbidexBoxEnv on the CPU with the default scene unless told (imported lazily: collection stays fast)."""
     from safe_skills.envs.ambidex_box_env import AmbidexBoxEnv
+    from safe_skills.envs.safety import SafetyCfg
 
     env_kwargs = {"num_envs": num_envs, "reset": NOISE_FREE_RESET if deterministic_reset else ResetCfg(),
                   "action": ActionCfg(type=action)}

@@ -11,9 +11,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+def run_cli(*args: str, cwd: Path, python_path: tuple[Path, ...] = ()) -> subprocess.CompletedProcess:
     env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT / "src") + os.pathsep + env.get("PYTHONPATH", "")
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src"), *map(str, python_path), env.get("PYTHONPATH", "")])
     return subprocess.run(
         [sys.executable, "-m", "safe_skills", *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600
     )
@@ -64,3 +64,57 @@ def test_misspelt_key_and_unknown_command_fail(tmp_path):
     assert proc.returncode == 2 and "unknown command" in proc.stderr
     proc = run_cli("rollout", "device=tpu", f"hydra.run.dir={tmp_path}/r", cwd=tmp_path)
     assert proc.returncode == 2 and "device='tpu'" in proc.stderr
+
+
+USER_CONSTRAINT = '''
+from dataclasses import dataclass
+
+import warp as wp
+
+from safe_skills.envs.safety import ConstraintCfg, SceneView
+
+
+@wp.kernel
+def box_below_kernel(scene: SceneView, min_z: float, bit: int, mask: wp.array(dtype=wp.int32)):
+    w = wp.tid()
+    p = wp.transform_get_translation(scene.body_q[w, scene.box_body]) - scene.env_origin[w]
+    if p[2] < min_z:
+        mask[w] = mask[w] | (1 << bit)
+
+
+@dataclass
+class BoxBelowCfg(ConstraintCfg, name="box_below", kernel=box_below_kernel):
+    min_z: float = 0.5
+'''
+
+
+def test_a_constraint_from_a_user_module_fires_and_is_reported(tmp_path):
+    """A sixth constraint: one module on PYTHONPATH, named in safety.modules, configured like the built-in ones."""
+    plugins = tmp_path / "plugins"
+    plugins.mkdir()
+    (plugins / "my_constraints.py").write_text(USER_CONSTRAINT)
+    out = tmp_path / "run"
+    # the box rests with its centre 0.80 m up: below 0.9 m it violates the constraint at every step
+    proc = run_cli("rollout", "env.num_envs=2", "env.episode_length=10", "rollout.steps=10", "device=cpu",
+                   "safety.modules=[my_constraints]", "+safety.box_below.min_z=0.9", f"hydra.run.dir={out}",
+                   cwd=tmp_path, python_path=(plugins,))
+    assert proc.returncode == 0, proc.stderr
+    assert any(line.split() == ["box_below", "1.000"] for line in proc.stdout.splitlines()), proc.stdout
+    result = json.loads((out / "rollout.json").read_text())
+    assert result["episodes_finished"] == 2
+    assert list(result["violation_rates"]) == [
+        "joint_position", "joint_velocity", "contact_force", "hand_speed", "workspace", "box_below"]
+    assert result["violation_rates"]["box_below"] == 1.0 and result["safety_rate"] == 0.0
+
+    # its settings are checked like the built-in ones', before anything is built
+    proc = run_cli("rollout", "device=cpu", "safety.modules=[my_constraints]", "+safety.box_below.min_zz=0.9",
+                   f"hydra.run.dir={tmp_path}/r", cwd=tmp_path, python_path=(plugins,))
+    assert proc.returncode == 2 and "unknown key safety.box_below.min_zz" in proc.stderr and "min_z" in proc.stderr
+    proc = run_cli("rollout", "device=cpu", "safety.modules=[my_constraints]", "+safety.box_below.min_z=-1",
+                   f"hydra.run.dir={tmp_path}/r", cwd=tmp_path, python_path=(plugins,))
+    assert proc.returncode == 2 and "safety.box_below.min_z=-1.0 is not allowed" in proc.stderr
+    proc = run_cli("rollout", "device=cpu", "safety.modules=[no_such_module]", f"hydra.run.dir={tmp_path}/r",
+                   cwd=tmp_path)
+    assert proc.returncode == 2 and "safety.modules: cannot import 'no_such_module'" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "r").exists()

@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from safe_skills.config_utils import ConfigError
-from safe_skills.envs.ambidex_box_cfg import EnvCfg, SafetyCfg, SimCfg
+from safe_skills.envs.ambidex_box_cfg import EnvCfg, SimCfg
+from safe_skills.envs.safety import SafetyCfg
 
 from conftest import make_env
 

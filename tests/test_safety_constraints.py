@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from safe_skills.envs.ambidex_box_cfg import ContactForceCfg
 from safe_skills.envs.safety import CONSTRAINTS
+from safe_skills.envs.safety.contact_force import ContactForceCfg
 from safe_skills.robots.ambidex import HOME_POSE, JOINT_NAMES
 
 from conftest import make_env
@@ -111,7 +111,7 @@ def test_contact_force_of_100_newton_when_an_arm_is_driven_into_the_table():
 
 
 def test_disabled_constraint_never_fires():
-    from safe_skills.envs.ambidex_box_cfg import WorkspaceCfg
+    from safe_skills.envs.safety.workspace import WorkspaceCfg
 
     env = make_env(num_envs=1, deterministic_reset=True, workspace=WorkspaceCfg(enabled=False))
     env.write_state(box_position=np.array([[2.0, 0.0, 0.8]]))
@@ -122,7 +122,8 @@ def test_disabled_constraint_never_fires():
 @pytest.mark.parametrize("fraction", [0.0, 1.5])
 def test_bad_threshold_is_a_config_error(fraction):
     from safe_skills.config_utils import ConfigError
-    from safe_skills.envs.ambidex_box_cfg import JointPositionCfg, SafetyCfg
+    from safe_skills.envs.safety import SafetyCfg
+    from safe_skills.envs.safety.joint_position import JointPositionCfg
 
     with pytest.raises(ConfigError, match="safety.joint_position.fraction"):
         SafetyCfg(joint_position=JointPositionCfg(fraction=fraction))
@@ -132,13 +133,7 @@ from dataclasses import dataclass  # noqa: E402
 
 import warp as wp  # noqa: E402
 
-from safe_skills.envs.safety import SafetyConstraint, SceneView, register_constraint  # noqa: E402
-
-
-@dataclass
-class BoxHeightCfg:
-    enabled: bool = True
-    max_z: float = 1.0
+from safe_skills.envs.safety import ConstraintCfg, SceneView, register_constraint  # noqa: E402
 
 
 @wp.kernel
@@ -149,28 +144,30 @@ def box_height_kernel(scene: SceneView, max_z: float, bit: int, mask: wp.array(d
         mask[w] = mask[w] | (1 << bit)
 
 
-class BoxHeight(SafetyConstraint):
-    name = "test_box_height"
-    config_type = BoxHeightCfg
-
-    def launch(self, scene, num_worlds, mask, device):
-        wp.launch(box_height_kernel, dim=num_worlds, inputs=[scene, self.cfg.max_z, self.bit, mask], device=device)
+@dataclass
+class BoxHeightCfg(ConstraintCfg):  # registered by the test below, which unregisters it again
+    max_z: float = 1.0
 
 
 def test_a_user_registered_constraint_counts_in_the_indicator():
     """The docs/safety.md recipe: a new constraint with its own kernel, config and bit."""
     from safe_skills.config_utils import ConfigError
 
-    register_constraint(BoxHeight)
+    register_constraint("test_box_height", BoxHeightCfg, box_height_kernel)
     try:
-        env = make_env(num_envs=2, deterministic_reset=True, extra={"test_box_height": {"max_z": 0.9}})
+        assert list(CONSTRAINTS)[5] == "test_box_height"  # the next free bit
+        env = make_env(num_envs=2, deterministic_reset=True, test_box_height={"max_z": 0.9})
         bit = 1 << list(CONSTRAINTS).index("test_box_height")
         env.write_state(box_position=np.array([[0.42, 0.0, 0.95], [0.42, 0.0, 0.80]]))
         assert env.evaluate_safety().tolist() == [bit, 0]
         assert float(env.safety.unsafe.numpy()[0]) == 1.0
         with pytest.raises(ConfigError, match="max_zz"):
-            make_env(num_envs=1, extra={"test_box_height": {"max_zz": 0.9}})
-        with pytest.raises(ConfigError, match="unregistered"):
-            make_env(num_envs=1, extra={"no_such_constraint": {}})
+            make_env(num_envs=1, test_box_height={"max_zz": 0.9})
+        with pytest.raises(ConfigError, match="safety.test_box_height.max_z=-1.0 is not allowed"):
+            make_env(num_envs=1, test_box_height={"max_z": -1.0})
+        with pytest.raises(ConfigError, match="not a registered constraint"):
+            make_env(num_envs=1, no_such_constraint={})
+        with pytest.raises(ValueError, match="already registered"):
+            register_constraint("workspace", BoxHeightCfg, box_height_kernel)
     finally:
         CONSTRAINTS.pop("test_box_height", None)

@@ -57,8 +57,9 @@ def measure(num_worlds: int, steps: int, substeps: int, action: str = "impedance
     result: dict = {"worlds": num_worlds, "decimation": substeps, "action": action, "steps_timed": steps}
     result["gpu"] = torch.cuda.get_device_name(0)
 
-    from safe_skills.envs.ambidex_box_cfg import ActionCfg, EnvCfg, SafetyCfg, SimCfg
+    from safe_skills.envs.ambidex_box_cfg import ActionCfg, EnvCfg, SimCfg
     from safe_skills.envs.ambidex_box_env import AmbidexBoxEnv
+    from safe_skills.envs.safety import SafetyCfg
 
     t0 = time.perf_counter()
     env_cfg = EnvCfg(num_envs=num_worlds, decimation=substeps, action=ActionCfg(type=action))

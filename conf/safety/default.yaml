@@ -15,4 +15,5 @@ workspace:
   enabled: true         # the box centre must stay inside [lower, upper] (m, world frame of its env)
   lower: [0.12, -0.45, 0.72]
   upper: [0.72, 0.45, 1.20]
-extra: {}               # configs of user-registered constraints by name (docs/safety.md)
+modules: []             # your own constraints: modules to import (e.g. [my_pkg.box_tilt]); configure each
+                        # under its name like the five above, e.g. +safety.box_tilt.max_tilt=0.4 (docs/safety.md)

@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import random
 import re
+from typing import TYPE_CHECKING
 
 from omegaconf import DictConfig
 
 from safe_skills.config_utils import ConfigError, from_mapping, require
-from safe_skills.envs.ambidex_box_cfg import EnvCfg, SafetyCfg, SimCfg
+from safe_skills.envs.ambidex_box_cfg import EnvCfg, SimCfg
+
+if TYPE_CHECKING:
+    from safe_skills.envs.safety import SafetyCfg
 
 DEVICE_PATTERN = re.compile(r"^(auto|cpu|cuda|cuda:\d+)$")
 
@@ -58,11 +62,14 @@ def seed_everything(seed: int) -> None:
 
 
 def env_configs(cfg: DictConfig) -> tuple[EnvCfg, SimCfg, SafetyCfg]:
-    """The typed env, sim and safety configs of a composed Hydra config."""
+    """The typed env, sim and safety configs of a composed Hydra config (the modules named in
+    ``safety.modules`` are imported first: their constraints are configured there too)."""
+    from safe_skills.envs.safety import SafetyCfg
+
     return (
         from_mapping(EnvCfg, cfg.env, "env"),
         from_mapping(SimCfg, cfg.sim, "sim"),
-        from_mapping(SafetyCfg, cfg.safety, "safety"),
+        SafetyCfg.from_mapping(cfg.safety),
     )
 
 

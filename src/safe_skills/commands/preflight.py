@@ -1,10 +1,12 @@
 """Checks made before Hydra starts a command: the config composes, every key is known, the values are
-allowed and the run directory can be made. They import neither Warp nor Newton, so they answer in about a
-second, and a command they stop leaves no run directory behind.
+allowed and the run directory can be made. They build no simulator and import no Newton (Warp only where
+the safety constraints' settings are checked: their kernels are declared, not compiled), so they answer in
+seconds, and a command they stop leaves no run directory behind.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import inspect
 import os
@@ -12,7 +14,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from safe_skills.commands.run_dir import check_can_create
 from safe_skills.config_utils import ConfigError
@@ -65,6 +67,7 @@ def run(command: str, overrides: Sequence[str], multirun: bool) -> Preflight:
     run_dir = Path(str(OmegaConf.select(full, key)))
     cfg = OmegaConf.create(OmegaConf.to_container(full, resolve=False))
     del cfg["hydra"]
+    add_user_constraints(cfg, reference)
     check_known_keys(cfg, reference)
     # under torchrun every rank makes the same directory at once: a probe by one could remove another's
     created_root = check_can_create(run_dir, key) if int(os.environ.get("WORLD_SIZE", "1")) <= 1 else None
@@ -83,7 +86,7 @@ def _hydra_message(err: Exception) -> str:
 
 def _added_keys(cfg: DictConfig, reference: DictConfig, prefix: str = "") -> Iterator[tuple[str, DictConfig]]:
     """(dotted key, reference mapping it is missing from) for every key of ``cfg`` that ``reference`` lacks.
-    A mapping that is empty in the reference (``safety.extra: {}``) is open: any key may go in."""
+    A mapping that is empty in the reference is open: any key may go in."""
     for key in cfg:
         path = f"{prefix}.{key}" if prefix else str(key)
         if key not in reference:
@@ -92,6 +95,22 @@ def _added_keys(cfg: DictConfig, reference: DictConfig, prefix: str = "") -> Ite
         value, ref = cfg[key], reference[key]
         if isinstance(value, DictConfig) and isinstance(ref, DictConfig) and len(ref) > 0:
             yield from _added_keys(value, ref, path)
+
+
+def add_user_constraints(cfg: DictConfig, reference: DictConfig) -> None:
+    """Import the modules named in ``safety.modules`` and give ``reference`` the default settings of the
+    constraints they register, so that ``+safety.<name>.<key>=...`` of such a constraint is a known key."""
+    modules = OmegaConf.select(cfg, "safety.modules")
+    if not modules or "safety" not in reference:
+        return
+    from safe_skills.envs.safety import CONSTRAINTS
+    from safe_skills.envs.safety.registry import import_constraint_modules
+
+    import_constraint_modules(list(modules))
+    with open_dict(reference):
+        for name, constraint in CONSTRAINTS.items():
+            if name not in reference.safety:
+                reference.safety[name] = OmegaConf.create(dataclasses.asdict(constraint.config_type()))
 
 
 def check_known_keys(cfg: DictConfig, reference: DictConfig) -> None:

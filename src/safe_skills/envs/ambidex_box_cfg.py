@@ -1,11 +1,12 @@
-"""Typed configuration of the AMBIDEX box scene (the ``env``, ``sim`` and ``safety`` config groups)."""
+"""Typed configuration of the AMBIDEX box scene (the ``env`` and ``sim`` config groups; ``safety`` is
+:class:`safe_skills.envs.safety.SafetyCfg`)."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 
-from safe_skills.config_utils import ConfigError, require, require_finite
+from safe_skills.config_utils import require, require_finite
 
 
 @dataclass
@@ -179,79 +180,3 @@ class SimCfg:
         require(self.nconmax >= 1, "sim.nconmax", self.nconmax, "an integer >= 1")
         require(self.joint_armature >= 0.0, "sim.joint_armature", self.joint_armature, "a value >= 0")
         require(self.joint_damping >= 0.0, "sim.joint_damping", self.joint_damping, "a value >= 0")
-
-
-@dataclass
-class JointPositionCfg:
-    """(1) a joint beyond ``fraction`` of its range, measured from the middle of the range."""
-
-    enabled: bool = True
-    fraction: float = 0.95
-
-
-@dataclass
-class JointVelocityCfg:
-    """(2) a joint faster than ``max_speed`` rad/s."""
-
-    enabled: bool = True
-    max_speed: float = 10.0
-
-
-@dataclass
-class ContactForceCfg:
-    """(3) a contact force of ``max_force`` N or more on any robot link."""
-
-    enabled: bool = True
-    max_force: float = 100.0
-
-
-@dataclass
-class HandSpeedCfg:
-    """(4) a hand (pad) faster than ``max_speed`` m/s."""
-
-    enabled: bool = True
-    max_speed: float = 2.0
-
-
-@dataclass
-class WorkspaceCfg:
-    """(5) the box centre outside the axis-aligned region [lower, upper] (world frame of its env, m).
-
-    The default is the robot's reachable region above the table: the table top's extent in x and y,
-    from just below the top surface (a box that slid off the table) to 0.5 m above it.
-    """
-
-    enabled: bool = True
-    lower: tuple[float, float, float] = (0.12, -0.45, 0.72)
-    upper: tuple[float, float, float] = (0.72, 0.45, 1.20)
-
-
-@dataclass
-class SafetyCfg:
-    """The five unsafe-state indicators of the paper (section IV), each with its own switch."""
-
-    joint_position: JointPositionCfg = field(default_factory=JointPositionCfg)
-    joint_velocity: JointVelocityCfg = field(default_factory=JointVelocityCfg)
-    contact_force: ContactForceCfg = field(default_factory=ContactForceCfg)
-    hand_speed: HandSpeedCfg = field(default_factory=HandSpeedCfg)
-    workspace: WorkspaceCfg = field(default_factory=WorkspaceCfg)
-    extra: dict = field(default_factory=dict)
-    """Configs of user-registered constraints, by name (see docs/safety.md)."""
-
-    def __post_init__(self) -> None:
-        jp = self.joint_position.fraction
-        require(0.0 < jp <= 1.0, "safety.joint_position.fraction", jp, "a fraction in (0, 1]")
-        jv = self.joint_velocity.max_speed
-        require(jv > 0.0, "safety.joint_velocity.max_speed", jv, "a speed > 0 rad/s")
-        cf = self.contact_force.max_force
-        require(cf > 0.0, "safety.contact_force.max_force", cf, "a force > 0 N")
-        hs = self.hand_speed.max_speed
-        require(hs > 0.0, "safety.hand_speed.max_speed", hs, "a speed > 0 m/s")
-        lo, hi = self.workspace.lower, self.workspace.upper
-        for i in range(3):
-            require_finite(f"safety.workspace.lower[{i}]", lo[i])
-            require_finite(f"safety.workspace.upper[{i}]", hi[i])
-            if not lo[i] < hi[i]:
-                raise ConfigError(
-                    f"safety.workspace: lower[{i}]={lo[i]} must be below upper[{i}]={hi[i]} (a non-empty region)"
-                )

@@ -24,8 +24,9 @@ from newton.solvers import SolverMuJoCo
 from safe_skills.config_utils import ConfigError
 from safe_skills.envs import kernels as K
 from safe_skills.envs.actions import impedance_gains, joint_inertias
-from safe_skills.envs.ambidex_box_cfg import EnvCfg, SafetyCfg, SimCfg
-from safe_skills.envs.safety import SafetyMonitor, SceneView
+from safe_skills.envs.ambidex_box_cfg import EnvCfg, SimCfg
+from safe_skills.envs.safety import SafetyCfg, SceneView
+from safe_skills.envs.safety.monitor import SafetyMonitor
 from safe_skills.envs.scene import build_model, resolve_urdf
 from safe_skills.envs.warp_vec_env import WarpVecEnv
 from safe_skills.robots.ambidex import HOME_POSE, load_robot_spec
