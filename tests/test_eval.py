@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from safe_skills.evaluation import metrics
+from safe_skills.rotations import rotation_angle, yaw_rotation
 from test_cli import run_cli
 
 SHORT = ["env.num_envs=8", "env.decimation=2", "env.episode_length=30", "skill.steps_per_skill=10", "device=cpu",
@@ -35,14 +36,12 @@ def test_unique_cells_counts_hand_made_paths():
 def test_rotation_angle_and_per_skill_motion():
     eye = torch.eye(3)
     flip = torch.diag(torch.tensor([1.0, -1.0, -1.0]))  # a box turned upside down
-    assert math.isclose(float(metrics.rotation_angle(eye, flip)), math.pi, rel_tol=1e-5)
-    assert math.isclose(float(metrics.rotation_angle(eye, metrics.yaw_rotation(torch.tensor(0.3)))), 0.3, rel_tol=1e-5)
-    rots = metrics.random_rotation(64, torch.Generator().manual_seed(0), "cpu")
-    assert torch.allclose(rots @ rots.transpose(-1, -2), torch.eye(3).expand(64, 3, 3), atol=1e-5)
+    assert math.isclose(float(rotation_angle(eye, flip)), math.pi, rel_tol=1e-5)
+    assert math.isclose(float(rotation_angle(eye, yaw_rotation(torch.tensor(0.3)))), 0.3, rel_tol=1e-5)
     # 2 skills of 5 steps: the box moves 0.1 m per skill along y and turns 0.2 rad per skill
     t = torch.arange(11, dtype=torch.float32)
     pos = torch.stack([torch.zeros(11), 0.02 * t, torch.zeros(11)], -1).unsqueeze(1)
-    rot = metrics.yaw_rotation(0.04 * t).unsqueeze(1)
+    rot = yaw_rotation(0.04 * t).unsqueeze(1)
     motion = metrics.per_skill_motion(pos, rot, 5)
     assert motion["segments"] == 2
     assert math.isclose(motion["mean_displacement_m"], 0.1, rel_tol=1e-4)

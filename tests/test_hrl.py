@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from safe_skills.config_utils import ConfigError
-from safe_skills.evaluation.metrics import yaw_rotation
+from safe_skills.rotations import yaw_rotation
 from safe_skills.tasks.box_tasks import BoxTask, TaskCfg
 from test_cli import run_cli
 

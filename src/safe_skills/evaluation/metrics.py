@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-
 import torch
+
+from safe_skills.rotations import rotation_angle
 
 
 def unique_cells(positions: torch.Tensor, cell_size: float = 0.05, dims: int = 3) -> int:
@@ -20,32 +21,6 @@ def unique_cells(positions: torch.Tensor, cell_size: float = 0.05, dims: int = 3
         return 0
     cells = torch.floor(points / cell_size).to(torch.long)
     return int(torch.unique(cells, dim=0).shape[0])
-
-
-def rotation_angle(r_a: torch.Tensor, r_b: torch.Tensor) -> torch.Tensor:
-    """Geodesic angle (rad, in [0, pi]) between rotation matrices of shape (..., 3, 3)."""
-    relative = r_a.transpose(-1, -2) @ r_b
-    cos = (relative.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0) * 0.5
-    return torch.arccos(cos.clamp(-1.0, 1.0))
-
-
-def yaw_rotation(yaw: torch.Tensor) -> torch.Tensor:
-    """Rotation matrices (..., 3, 3) about +z by ``yaw``."""
-    c, s = torch.cos(yaw), torch.sin(yaw)
-    zero, one = torch.zeros_like(yaw), torch.ones_like(yaw)
-    return torch.stack([c, -s, zero, s, c, zero, zero, zero, one], dim=-1).reshape(*yaw.shape, 3, 3)
-
-
-def random_rotation(num: int, generator: torch.Generator, device) -> torch.Tensor:
-    """Uniformly random rotation matrices (num, 3, 3) from normalised Gaussian quaternions."""
-    q = torch.randn(num, 4, generator=generator, device=device)
-    q = q / q.norm(dim=-1, keepdim=True)
-    w, x, y, z = q.unbind(-1)
-    return torch.stack([
-        1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-        2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-        2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
-    ], dim=-1).reshape(num, 3, 3)
 
 
 def per_skill_motion(positions: torch.Tensor, rotations: torch.Tensor, steps_per_skill: int) -> dict[str, float]:

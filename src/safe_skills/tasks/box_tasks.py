@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import torch
 
 from safe_skills.config_utils import ConfigError, require
-from safe_skills.evaluation.metrics import rotation_angle, yaw_rotation
+from safe_skills.rotations import rotation_angle, yaw_rotation
 
 TASKS = ("orientation", "position", "pose")
 

@@ -1,0 +1,19 @@
+"""Rotation matrices in torch: the geodesic angle between two, and yaw about +z (shapes (..., 3, 3))."""
+
+from __future__ import annotations
+
+import torch
+
+
+def rotation_angle(r_a: torch.Tensor, r_b: torch.Tensor) -> torch.Tensor:
+    """Geodesic angle (rad, in [0, pi]) between rotation matrices of shape (..., 3, 3)."""
+    relative = r_a.transpose(-1, -2) @ r_b
+    cos = (relative.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0) * 0.5
+    return torch.arccos(cos.clamp(-1.0, 1.0))
+
+
+def yaw_rotation(yaw: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices (..., 3, 3) about +z by ``yaw``."""
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    zero, one = torch.zeros_like(yaw), torch.ones_like(yaw)
+    return torch.stack([c, -s, zero, s, c, zero, zero, zero, one], dim=-1).reshape(*yaw.shape, 3, 3)
