@@ -11,6 +11,7 @@ import torch
 from safe_skills.config_utils import ConfigError
 from safe_skills.envs.ambidex_box_cfg import EnvCfg, SimCfg
 from safe_skills.envs.safety import SafetyCfg
+from safe_skills.envs.scripted import write_state
 
 from conftest import make_env
 
@@ -108,7 +109,7 @@ def test_non_finite_world_is_reset_and_counted_without_touching_the_others():
     random_rollout(env, 5, scale=0.2)
     qd = env._views["joint_qd"].numpy()[:, env.layout.robot_qd_start : env.layout.robot_qd_start + 14].copy()
     qd[1, 3] = math.nan
-    env.write_state(robot_qd=qd)
+    write_state(env, robot_qd=qd)
     other_before = env._views["joint_q"].numpy()[[0, 2]].copy()
     with torch.inference_mode():
         obs, _, done, extras = env.step(torch.zeros(3, 14))

@@ -8,6 +8,7 @@ import torch
 
 from safe_skills.envs.safety import CONSTRAINTS
 from safe_skills.envs.safety.contact_force import ContactForceCfg
+from safe_skills.envs.scripted import evaluate_safety, write_state
 from safe_skills.robots.ambidex import HOME_POSE, JOINT_NAMES
 
 from conftest import make_env
@@ -22,7 +23,7 @@ def test_bits_are_the_five_paper_constraints_in_order():
 
 def test_home_pose_at_rest_is_safe(quiet_env):
     quiet_env.reset()
-    assert quiet_env.evaluate_safety().tolist() == [0, 0, 0, 0]
+    assert evaluate_safety(quiet_env).tolist() == [0, 0, 0, 0]
     with torch.inference_mode():
         for _ in range(30):
             _, _, _, extras = quiet_env.step(torch.zeros(4, 14))
@@ -41,8 +42,8 @@ def test_joint_position_beyond_95_percent_fires_alone(quiet_env):
     q[0, j] = mid + 0.97 * half  # beyond 95 %
     q[1, j] = mid + 0.93 * half  # inside
     q[2, j] = mid - 0.97 * half
-    quiet_env.write_state(robot_q=q, robot_qd=np.zeros((4, 14)))
-    mask = quiet_env.evaluate_safety().tolist()
+    write_state(quiet_env, robot_q=q, robot_qd=np.zeros((4, 14)))
+    mask = evaluate_safety(quiet_env).tolist()
     assert mask == [BIT["joint_position"], 0, BIT["joint_position"], 0]
 
 
@@ -53,8 +54,8 @@ def test_joint_velocity_above_10_rad_s_fires_alone(quiet_env):
     qd[0, j] = 10.5
     qd[1, j] = 9.5
     qd[2, j] = -10.5
-    quiet_env.write_state(robot_q=np.tile(HOME, (4, 1)), robot_qd=qd)
-    assert quiet_env.evaluate_safety().tolist() == [BIT["joint_velocity"], 0, BIT["joint_velocity"], 0]
+    write_state(quiet_env, robot_q=np.tile(HOME, (4, 1)), robot_qd=qd)
+    assert evaluate_safety(quiet_env).tolist() == [BIT["joint_velocity"], 0, BIT["joint_velocity"], 0]
 
 
 def test_hand_speed_above_2_m_s_fires_alone(quiet_env):
@@ -63,19 +64,19 @@ def test_hand_speed_above_2_m_s_fires_alone(quiet_env):
     j = JOINT_NAMES.index("right_j1")  # shoulder pitch: the pad is ~0.5 m from its axis
     qd[0, j] = 6.0
     qd[1, j] = 2.0
-    quiet_env.write_state(robot_q=np.tile(HOME, (4, 1)), robot_qd=qd)
+    write_state(quiet_env, robot_q=np.tile(HOME, (4, 1)), robot_qd=qd)
     pad = quiet_env.layout.pad_bodies[0]
     speed = np.linalg.norm(quiet_env._views["body_qd"].numpy()[:, pad, :3], axis=1)
     assert speed[0] > 2.0 > speed[1] > 0.1
-    assert quiet_env.evaluate_safety().tolist() == [BIT["hand_speed"], 0, 0, 0]
+    assert evaluate_safety(quiet_env).tolist() == [BIT["hand_speed"], 0, 0, 0]
 
 
 def test_box_outside_workspace_fires_alone(quiet_env):
     quiet_env.reset()
     box = np.array([[0.42, 0.0, 0.80], [0.42, 0.60, 0.80], [0.90, 0.0, 0.80], [0.42, 0.0, 0.30]])
-    quiet_env.write_state(robot_q=np.tile(HOME, (4, 1)), robot_qd=np.zeros((4, 14)), box_position=box)
+    write_state(quiet_env, robot_q=np.tile(HOME, (4, 1)), robot_qd=np.zeros((4, 14)), box_position=box)
     ws = BIT["workspace"]
-    assert quiet_env.evaluate_safety().tolist() == [0, ws, ws, 0 + ws]
+    assert evaluate_safety(quiet_env).tolist() == [0, ws, ws, 0 + ws]
 
 
 def test_contact_force_of_a_robot_link_fires_alone():
@@ -87,7 +88,7 @@ def test_contact_force_of_a_robot_link_fires_alone():
     env = make_env(num_envs=2, deterministic_reset=True, decimation=1, contact_force=ContactForceCfg(max_force=2.0))
     right_pad_face_y = -0.129
     box = np.array([[0.42, right_pad_face_y + 0.10 - 0.003, 0.80], [0.42, 0.0, 0.80]])
-    env.write_state(robot_q=np.tile(HOME, (2, 1)), robot_qd=np.zeros((2, 14)), box_position=box)
+    write_state(env, robot_q=np.tile(HOME, (2, 1)), robot_qd=np.zeros((2, 14)), box_position=box)
     with torch.inference_mode():
         _, _, _, extras = env.step(torch.zeros(2, 14))
     force = env._robot_contact_force.numpy()
@@ -114,8 +115,8 @@ def test_disabled_constraint_never_fires():
     from safe_skills.envs.safety.workspace import WorkspaceCfg
 
     env = make_env(num_envs=1, deterministic_reset=True, workspace=WorkspaceCfg(enabled=False))
-    env.write_state(box_position=np.array([[2.0, 0.0, 0.8]]))
-    assert env.evaluate_safety().tolist() == [0]
+    write_state(env, box_position=np.array([[2.0, 0.0, 0.8]]))
+    assert evaluate_safety(env).tolist() == [0]
     assert "workspace" not in env.safety.enabled_names
 
 
@@ -158,8 +159,8 @@ def test_a_user_registered_constraint_counts_in_the_indicator():
         assert list(CONSTRAINTS)[5] == "test_box_height"  # the next free bit
         env = make_env(num_envs=2, deterministic_reset=True, test_box_height={"max_z": 0.9})
         bit = 1 << list(CONSTRAINTS).index("test_box_height")
-        env.write_state(box_position=np.array([[0.42, 0.0, 0.95], [0.42, 0.0, 0.80]]))
-        assert env.evaluate_safety().tolist() == [bit, 0]
+        write_state(env, box_position=np.array([[0.42, 0.0, 0.95], [0.42, 0.0, 0.80]]))
+        assert evaluate_safety(env).tolist() == [bit, 0]
         assert float(env.safety.unsafe.numpy()[0]) == 1.0
         with pytest.raises(ConfigError, match="max_zz"):
             make_env(num_envs=1, test_box_height={"max_zz": 0.9})

@@ -12,6 +12,7 @@ import torch
 from safe_skills.config_utils import ConfigError
 from safe_skills.envs.ambidex_box_cfg import ActionCfg
 from safe_skills.envs.safety import CONSTRAINTS
+from safe_skills.envs.scripted import write_state
 from safe_skills.robots.ambidex import HOME_POSE, JOINT_NAMES
 
 from conftest import make_env
@@ -129,7 +130,7 @@ def test_an_impact_gets_the_same_contact_verdict_at_200_and_1000_hz_physics(spee
     verdicts = []
     for physics_hz, decimation in ((200.0, 8), (1000.0, 40)):
         env = make_env(num_envs=1, deterministic_reset=True, physics_hz=physics_hz, decimation=decimation)
-        env.write_state(box_velocity=np.array([[0.0, -speed, 0.0]], dtype=np.float32))
+        write_state(env, box_velocity=np.array([[0.0, -speed, 0.0]], dtype=np.float32))
         seen, _ = run_script(env, lambda t: torch.zeros(1, 14), 6)
         verdicts.append(bool(seen[0] & BIT["contact_force"]))
     assert verdicts == [unsafe, unsafe]

@@ -45,7 +45,7 @@ done
 python - "$out" "${runs[@]}" <<'PY'
 import json, sys
 from pathlib import Path
-from safe_skills.commands.eval import write_comparison
+from safe_skills.evaluation.comparison import write_comparison
 out = Path(sys.argv[1])
 write_comparison([json.loads((out / run / "eval" / "eval.json").read_text()) for run in sys.argv[2:]], out)
 PY

@@ -20,7 +20,6 @@ import warp as wp
 from tensordict import TensorDict
 
 import newton
-from newton.solvers import SolverMuJoCo
 from safe_skills.config_utils import ConfigError
 from safe_skills.envs import kernels as K
 from safe_skills.envs.actions import impedance_gains, joint_inertias
@@ -28,6 +27,7 @@ from safe_skills.envs.ambidex_box_cfg import EnvCfg, SimCfg
 from safe_skills.envs.safety import SafetyCfg, SceneView
 from safe_skills.envs.safety.monitor import SafetyMonitor
 from safe_skills.envs.scene import build_model, resolve_urdf
+from safe_skills.envs.simulator import contact_sensing, make_solver
 from safe_skills.envs.warp_vec_env import WarpVecEnv
 from safe_skills.robots.ambidex import HOME_POSE, load_robot_spec
 
@@ -93,41 +93,14 @@ class AmbidexBoxEnv(WarpVecEnv):
     # construction
 
     def _build(self) -> None:
-        n = self.num_envs
-        self.model, self.layout = build_model(self.cfg, self.sim_cfg, self.spec, n, self.device)
-        sim = self.sim_cfg
-        self.solver = SolverMuJoCo(
-            self.model,
-            use_mujoco_cpu=False,
-            separate_worlds=True,
-            njmax=sim.njmax,
-            nconmax=sim.nconmax,
-            iterations=sim.iterations,
-            ls_iterations=sim.ls_iterations,
-            solver=sim.solver,
-            integrator=sim.integrator,
-            cone=sim.cone,
-        )
-        import mujoco_warp as mjw
-
-        # Warn (printf from kernels) only about real overflows, not about hitting the iteration limit.
-        quiet = mjw.OverflowType.ITERATIONS | mjw.OverflowType.LS_ITERATIONS
-        self.solver.mjw_model.opt.warn_overflow = int(mjw.OverflowType.ALL & ~quiet)
+        self.model, self.layout = build_model(self.cfg, self.sim_cfg, self.spec, self.num_envs, self.device)
+        self.solver = make_solver(self.model, self.sim_cfg)
         self._state_a = self.model.state()
         self._state_b = self.model.state()
         self.state = self._state_a
         self.control = self.model.control()
-        self.collision_pipeline = newton.CollisionPipeline(
-            self.model, rigid_contact_max=self.solver.get_max_contact_count(), soft_contact_max=0
-        )
-        self.contacts = self.collision_pipeline.contacts()
-        lay = self.layout
-        robot_bodies = [w * lay.bodies_per_world + b for w in range(n) for b in lay.robot_bodies]
-        self.contact_sensor = newton.sensors.SensorContact(
-            self.model, sensing_bodies=robot_bodies, measure_total=True, request_contact_attributes=False
-        )
-        kinds = set(self.contact_sensor.solver_observable_kinds) | {SolverMuJoCo.ObservableKind.OVERFLOW}
-        self.observables = self.solver.observables(kinds, contacts=self.contacts)
+        self.collision_pipeline, self.contacts, self.contact_sensor, self.observables = contact_sensing(
+            self.model, self.solver, self.layout)
 
     def _allocate(self) -> None:
         n, lay, dev = self.num_envs, self.layout, self._wp_device
@@ -167,10 +140,6 @@ class AmbidexBoxEnv(WarpVecEnv):
 
         self._robot_contact_force = wp.zeros((n, len(lay.robot_bodies)), dtype=wp.float32, device=dev)
         self._total_force_view = self.contact_sensor.total_force.reshape((n, len(lay.robot_bodies)))
-        sensed = np.asarray(self.contact_sensor.sensing_indices if hasattr(self.contact_sensor, "sensing_indices") else [])
-        expected = np.array([w * lay.bodies_per_world + b for w in range(n) for b in lay.robot_bodies])
-        if sensed.size and not np.array_equal(np.asarray(sensed).ravel(), expected):
-            raise RuntimeError("contact sensor rows are not ordered world-major by body index")
 
         def scene_view(v: dict[str, wp.array]) -> SceneView:
             scene = SceneView()
@@ -401,22 +370,7 @@ class AmbidexBoxEnv(WarpVecEnv):
         return log
 
     # ------------------------------------------------------------------------------------------
-    # helpers for users and tests
-
-    def body_positions(self) -> torch.Tensor:
-        """(N, bodies_per_world, 3) body origins relative to each world's torso (a device view, copied)."""
-        lay = self.layout
-        q = wp.to_torch(self._state_a.body_q).reshape(self.num_envs, lay.bodies_per_world, 7)
-        return q[..., :3] - wp.to_torch(self._env_origin).unsqueeze(1)
-
-    def skeleton(self) -> dict:
-        """World 0's drawing recipe: (parent, child) body pairs of the robot, the box body and its edge."""
-        parent = self.model.joint_parent.numpy()[: self.model.joint_count // self.num_envs]
-        child = self.model.joint_child.numpy()[: len(parent)]
-        robot = set(self.layout.robot_bodies)
-        links = [(int(p), int(c)) for p, c in zip(parent, child) if p in robot and c in robot]
-        return {"links": links, "box_body": self.layout.box_body, "box_size": self.cfg.box.size,
-                "pad_bodies": list(self.layout.pad_bodies)}
+    # host reads
 
     def fault_totals(self) -> dict[str, int]:
         """Worlds reset because their state went non-finite or their solver buffers overflowed (host read)."""
@@ -426,47 +380,3 @@ class AmbidexBoxEnv(WarpVecEnv):
             "overflow_worlds": int(totals[1]),
             "nonfinite_actions": int(self._nonfinite_actions.numpy()[0]),
         }
-
-    def write_state(
-        self,
-        robot_q: np.ndarray | None = None,
-        robot_qd: np.ndarray | None = None,
-        box_position: np.ndarray | None = None,
-        worlds: Any = None,
-        box_velocity: np.ndarray | None = None,
-    ) -> None:
-        """Overwrite parts of the state of some worlds (host-side; for tests and scripted scenes).
-
-        ``robot_q``/``robot_qd`` are 14 values (or one row per selected world); ``box_position`` is relative
-        to the world origin; ``box_velocity`` is the box's linear velocity (m/s, world frame). Body poses and
-        observations are refreshed; nothing is simulated.
-        """
-        lay = self.layout
-        q = self._views["joint_q"].numpy()
-        qd = self._views["joint_qd"].numpy()
-        sel = slice(None) if worlds is None else worlds
-        if robot_q is not None:
-            q[sel, lay.robot_q_start : lay.robot_q_start + lay.robot_dof_count] = robot_q
-        if robot_qd is not None:
-            qd[sel, lay.robot_qd_start : lay.robot_qd_start + lay.robot_dof_count] = robot_qd
-        if box_position is not None:
-            origin = self._env_origin.numpy()[sel]
-            q[sel, lay.box_q_start : lay.box_q_start + 3] = origin + np.asarray(box_position)
-        if box_velocity is not None:
-            qd[sel, lay.box_qd_start : lay.box_qd_start + 3] = np.asarray(box_velocity)
-            qd[sel, lay.box_qd_start + 3 : lay.box_qd_start + 6] = 0.0
-        self._views["joint_q"].assign(q)
-        self._views["joint_qd"].assign(qd)
-        newton.eval_fk(self.model, self._state_a.joint_q, self._state_a.joint_qd, self._state_a)
-        self._observe()
-
-    def evaluate_safety(self) -> torch.Tensor:
-        """Evaluate the constraints on the current state without stepping; returns the per-world bitmask.
-
-        Contact forces are those of the last simulated step. The result is also folded into the running
-        episodes' accumulators.
-        """
-        with wp.ScopedDevice(self._wp_device):
-            self.safety.evaluate(self.scene)
-        return wp.to_torch(self.safety.mask)
-

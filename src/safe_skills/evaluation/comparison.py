@@ -1,0 +1,44 @@
+"""Several evaluated repertoires side by side: compare.json, compare.md and compare.png."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from safe_skills.evaluation import plots
+
+
+def comparison_rows(results: list[dict]) -> list[dict]:
+    """The numbers compared, one row per ``eval.json`` result."""
+    return [{
+        "label": r["label"], "checkpoint": r["checkpoint"], "iteration": r["iteration"],
+        "safety_rate_per_n": r["safety_rate_per_n"],
+        "safety_rate_at_longest_horizon": r["safety_rate_over_horizon"][str(r["constraints_reported_at_n"])][-1],
+        "coverage_cells_3d": r["coverage"]["cells_3d"], "coverage_cells_xy": r["coverage"]["cells_xy"],
+        "goal_position_success": r.get("goal_following", {}).get("position_success_rate"),
+        "constraint_violation_rate": r["constraint_violation_rate"],
+    } for r in results]
+
+
+def comparison_table(rows: list[dict]) -> list[str]:
+    """The markdown table of :func:`comparison_rows` (safety per n of the first row's n values)."""
+    ns = list(rows[0]["safety_rate_per_n"])
+    header = "| run | " + " | ".join(f"safety n={n}" for n in ns) + " | safety at 3T | cells (3-D) | goal success |"
+    lines = [header, "|" + "---|" * (len(ns) + 4)]
+    for row in rows:
+        cells = " | ".join(f"{row['safety_rate_per_n'].get(n, float('nan')):.3f}" for n in ns)
+        goal = row["goal_position_success"]
+        lines.append(f"| {row['label']} | {cells} | {row['safety_rate_at_longest_horizon']:.3f} | "
+                     f"{row['coverage_cells_3d']} | {'-' if goal is None else f'{goal:.3f}'} |")
+    return lines
+
+
+def write_comparison(results: list[dict], run_dir: Path) -> None:
+    """Write compare.json, compare.md and compare.png of several evaluated checkpoints into ``run_dir``; print
+    the table."""
+    rows = comparison_rows(results)
+    (run_dir / "compare.json").write_text(json.dumps(rows, indent=1))
+    lines = comparison_table(rows)
+    (run_dir / "compare.md").write_text("\n".join(lines) + "\n")
+    plots.plot_comparison(rows, run_dir / "compare.png")
+    print("\n" + "\n".join(lines))

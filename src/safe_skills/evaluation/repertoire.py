@@ -1,0 +1,113 @@
+"""Everything ``safe-skills eval`` measures of one AMBIDEX skill repertoire: safety per composition and horizon,
+per-constraint rates, coverage, zero-shot goal following and pictures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from safe_skills.evaluation import metrics, plots
+from safe_skills.evaluation.goal_following import goal_following
+from safe_skills.evaluation.rollouts import run_skill_rollouts
+from safe_skills.skills.skill_policy import FrozenSkills
+
+
+def summary_horizons(t_train: int, horizon: int) -> list[int]:
+    """Horizons reported in the summary: multiples of T_train / 2 up to the longest horizon."""
+    step = max(1, t_train // 2)
+    return sorted(set(list(range(step, horizon + 1, step)) + [t_train, horizon]))
+
+
+def evaluate_repertoire(env, skills: FrozenSkills, eval_cfg: Any, *, t_train: int, n_train: int, horizon: int,
+                        seed: int, label: str, out: Path) -> dict:
+    """Measure ``skills`` in ``env`` (episodes longer than ``horizon``) as ``eval_cfg`` (the ``eval`` section)
+    says; the plots and the animation go to ``out``, their names to ``result["files"]``."""
+    e = eval_cfg
+    stochastic = bool(e.stochastic)
+    ns = sorted(set(int(n) for n in e.steps_per_skill))
+    names = [n for n in env.safety.names if n in env.safety.enabled_names]
+    columns = [env.safety.names.index(n) for n in names]
+    result: dict = {"stochastic": stochastic, "constraints": names}
+    files: list[str] = []
+
+    # 1. safety rate per n at T_train, and over time up to the longest horizon (Figs. 5, 6, 4)
+    per_n, per_n_constraints, curves, faults = {}, {}, {}, {}
+    time_course = None
+    for i, n in enumerate(ns):
+        rec = run_skill_rollouts(env, skills, n, horizon, seed=seed + 101 * i, stochastic=stochastic)
+        per_n[n] = rec.safety_rate(t_train)
+        rates = rec.constraint_rates(t_train).cpu().numpy()[columns]
+        per_n_constraints[n] = dict(zip(names, map(float, rates)))
+        curves[n] = rec.safety_curve().cpu().numpy()
+        faults[n] = int(rec.faults.sum())
+        if n == min(ns, key=lambda m: abs(m - n_train)):
+            time_course = rec.constraint_active.cpu().numpy()[:, columns]
+            result["constraint_violation_rate"] = per_n_constraints[n]
+            result["constraint_violation_rate_over_horizon"] = dict(
+                zip(names, map(float, rec.constraint_rates(horizon).cpu().numpy()[columns])))
+            result["constraints_reported_at_n"] = n
+        print(f"[eval] n = {n:>4}: safety rate {per_n[n]:.3f} at T_train, {float(curves[n][-1]):.3f} at {horizon}",
+              flush=True)
+    result["safety_rate_per_n"] = {str(n): per_n[n] for n in ns}
+    result["constraint_violation_rate_per_n"] = {str(n): per_n_constraints[n] for n in ns}
+    result["safety_rate_over_horizon"] = {str(n): [float(v) for v in curves[n]] for n in ns}
+    result["safety_rate_at_horizon"] = {str(n): {str(h): float(curves[n][h - 1]) for h in summary_horizons(t_train, horizon)}
+                                        for n in ns}
+    result["constraint_time_course"] = {name: [float(v) for v in time_course[:, k]] for k, name in enumerate(names)}
+    result["faults_per_n"] = {str(n): faults[n] for n in ns}
+    files.append(plots.plot_safety_vs_n(per_n, n_train, out / "safety_vs_n.png", label).name)
+    files.append(plots.plot_safety_vs_horizon(curves, t_train, out / "safety_vs_horizon.png", label).name)
+    files.append(plots.plot_constraint_time_course(time_course, names, out / "constraint_time_course.png",
+                                                   f"{label}, n = {result['constraints_reported_at_n']}").name)
+
+    # 2. diversity: coverage of K random skills, each run for n_train steps from a reset
+    result["coverage"], positions = _coverage(env, skills, e, n_train=n_train, seed=seed, stochastic=stochastic)
+    shown = positions[:, : int(e.trajectories.num_skills)].cpu().numpy()
+    files.append(plots.plot_box_trajectories(shown, n_train, out / "box_trajectories.png", label).name)
+
+    # 3. zero-shot goal following: z = normalise(phi(g) - phi(s)), re-planned every n steps
+    if e.goal.enabled:
+        g = goal_following(env, skills, e.goal, seed=seed, horizon=t_train, replan_every=int(e.goal.replan_every or n_train),
+                           stochastic=stochastic)
+        result["goal_following"] = g
+        print(f"[eval] goal following: success {g['position_success_rate']:.3f} (position), "
+              f"{g['pose_success_rate']:.3f} (pose), safety rate {g['safety_rate']:.3f}", flush=True)
+
+    # 4. pictures of a few skills
+    if e.render.enabled:
+        from safe_skills.evaluation.render import render_skills
+
+        files.append(render_skills(env, skills, e.render, steps_per_skill=n_train, seed=seed, stochastic=stochastic,
+                                   out=out).name)
+    result["files"] = files
+    return result
+
+
+def _coverage(env, skills: FrozenSkills, e: Any, *, n_train: int, seed: int, stochastic: bool
+              ) -> tuple[dict, torch.Tensor]:
+    """Cells visited by the box under ``e.coverage.num_skills`` random skills (one per world when null), each
+    held for n_train steps from a reset, with their mean motion; and the box positions (n_train + 1, K, 3)."""
+    k_skills = int(e.coverage.num_skills or env.num_envs)
+    positions, rotations = [], []
+    for b in range((k_skills + env.num_envs - 1) // env.num_envs):
+        rec = run_skill_rollouts(env, skills, n_train, n_train, seed=seed + 7 + b, stochastic=stochastic,
+                                 record_box=True)
+        take = min(env.num_envs, k_skills - b * env.num_envs)
+        positions.append(rec.box_positions[:, :take])
+        rotations.append(rec.box_rotations[:, :take])
+    positions, rotations = torch.cat(positions, 1), torch.cat(rotations, 1)
+    motion = metrics.per_skill_motion(positions, rotations, n_train)
+    cell = e.coverage.cell_size
+    coverage = {
+        "num_skills": k_skills, "steps_per_skill": n_train, "cell_size": float(cell),
+        "cells_3d": metrics.unique_cells(positions, cell, dims=3),
+        "cells_xy": metrics.unique_cells(positions, cell, dims=2),
+        "start_cells_3d": metrics.unique_cells(positions[:1], cell, dims=3),
+        **motion,
+    }
+    print(f"[eval] coverage: {coverage['cells_3d']} cells of {cell} m ({coverage['cells_xy']} in x-y) over {k_skills} "
+          f"skills; mean displacement {motion['mean_displacement_m']:.3f} m, rotation {motion['mean_rotation_rad']:.3f} "
+          "rad", flush=True)
+    return coverage, positions

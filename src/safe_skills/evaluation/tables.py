@@ -1,0 +1,36 @@
+"""The tables the commands print at their end: a rollout's rates and one evaluated repertoire's summary."""
+
+from __future__ import annotations
+
+
+def print_rollout_table(result: dict) -> None:
+    """Episodes, each constraint's violation rate, the safety rate, the speed and the faults of a rollout."""
+    print(f"\nepisodes finished: {result['episodes_finished']} over {result['num_envs']} worlds")
+    if result["episodes_finished"] == 0:
+        print("(no episode reached its end: run at least env.episode_length steps for episode statistics)")
+    print(f"{'constraint':<20}{'violation rate':>16}")
+    for name, rate in result["violation_rates"].items():
+        print(f"{name:<20}{rate:>16.3f}")
+    print(f"{'safety rate':<20}{result['safety_rate']:>16.3f}")
+    print(f"{'env steps/s':<20}{result['env_steps_per_second']:>16.1f}")
+    faults = result["faults"]
+    print(f"faults: {faults['nonfinite_worlds']} non-finite, {faults['overflow_worlds']} overflowed worlds reset; "
+          f"{faults['nonfinite_actions']} non-finite action entries zeroed")
+
+
+def print_eval_table(result: dict) -> None:
+    """Safety per n at T_train and at the longest horizon, constraint rates, coverage and goal following."""
+    print(f"\n{result['label']} (iteration {result['iteration']}), {result['num_envs']} episodes per setting")
+    print(f"{'n':>6}{'safety@T_train':>16}{'safety@' + str(result['horizon']):>14}{'faults':>8}")
+    for n, rate in result["safety_rate_per_n"].items():
+        print(f"{n:>6}{rate:>16.3f}{result['safety_rate_over_horizon'][n][-1]:>14.3f}{result['faults_per_n'][n]:>8}")
+    print(f"constraint violation rates at T_train (n = {result['constraints_reported_at_n']}):")
+    for name, rate in result["constraint_violation_rate"].items():
+        print(f"  {name:<18}{rate:.3f}")
+    c = result["coverage"]
+    print(f"coverage: {c['cells_3d']} cells ({c['cells_xy']} x-y) of {c['cell_size']} m over {c['num_skills']} skills")
+    if "goal_following" in result:
+        g = result["goal_following"]
+        print(f"goal following: position success {g['position_success_rate']:.3f}, pose success "
+              f"{g['pose_success_rate']:.3f}, final error {g['mean_final_position_error_m']:.3f} m "
+              f"(start {g['mean_start_position_error_m']:.3f} m), safety rate {g['safety_rate']:.3f}")
