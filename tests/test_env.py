@@ -153,3 +153,29 @@ def test_bad_env_config_is_rejected():
 
     with pytest.raises(FileNotFoundError, match="no_such.urdf"):
         AmbidexBoxEnv(EnvCfg(num_envs=1, urdf="/nonexistent/no_such.urdf"), SimCfg(), SafetyCfg())
+
+
+def test_wrappers_are_vec_envs_that_forward_the_env_and_redraw_only_reset_worlds():
+    from rsl_rl.env import VecEnv
+
+    from safe_skills.envs.skill_env import SkillConditionedEnv
+    from safe_skills.skills.skill_sampler import SkillSampler
+    from safe_skills.tasks.box_tasks import BoxTask, TaskCfg
+    from safe_skills.tasks.task_env import TaskConditionedEnv
+
+    env = make_env(num_envs=3)
+    skill_env = SkillConditionedEnv(env, SkillSampler(3, 2, 5, env.max_episode_length, "cpu"))
+    task_env = TaskConditionedEnv(env, BoxTask(TaskCfg(name="position"), 3, "cpu"))
+    for wrapper, width in ((skill_env, 2), (task_env, 3)):
+        assert isinstance(wrapper, VecEnv) and wrapper.unwrapped is env and wrapper.cfg is env.cfg
+        assert (wrapper.num_envs, wrapper.num_actions, wrapper.max_episode_length) == (3, 14, env.max_episode_length)
+        obs = wrapper.get_observations()
+        assert obs["policy"].shape == (3, 46 + width) and torch.equal(obs["discovery"], obs["box_pose"])
+        assert torch.equal(obs["policy"][:, 46:], obs["skill"]) and torch.equal(obs["state"], obs["policy"][:, :46])
+    with torch.inference_mode():
+        skill_env.step(torch.zeros(3, 14))
+    assert skill_env.episode_length_buf is env.episode_length_buf and env.episode_length_buf.tolist() == [1, 1, 1]
+    skills = skill_env.get_observations()["skill"].clone()
+    obs = skill_env.reset(torch.tensor([False, True, False]))
+    assert torch.equal(obs["skill"][[0, 2]], skills[[0, 2]]) and not torch.equal(obs["skill"][1], skills[1])
+    assert env.episode_length_buf.tolist() == [1, 0, 1]

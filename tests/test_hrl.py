@@ -92,6 +92,11 @@ def test_hierarchical_env_holds_z_for_n_steps_and_sums_rewards(skills_checkpoint
     task = BoxTask(TaskCfg(name="position"), 3, "cpu")
     hrl = HierarchicalSkillEnv(env, skills, task, steps_per_skill=7)
     assert hrl.num_actions == 3 and hrl.max_episode_length == math.ceil(env.max_episode_length / 7)
+    # an rsl-rl-lib VecEnv with its own (high-level) episode counters; config and device are the env's
+    from rsl_rl.env import VecEnv
+
+    assert isinstance(hrl, VecEnv) and hrl.unwrapped is env and hrl.cfg is env.cfg and hrl.device == env.device
+    assert hrl.episode_length_buf.tolist() == [0, 0, 0] and hrl.episode_length_buf is not env.episode_length_buf
     # the reward of a high-level step is the sum of the 7 low-level task rewards (recomputed here)
     rewards, original_step = [], env.step
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict
 
-from safe_skills.envs.wrapper import VecEnvWrapper
+from safe_skills.envs.wrapper import ConditionedEnv, VecEnvWrapper
 from safe_skills.skills.skill_policy import FrozenSkills
 from safe_skills.tasks.box_tasks import BoxTask
 
@@ -59,40 +59,32 @@ class _EpisodeOutcomes:
                 "Task/mean_reward_per_step": mean(self.mean_reward)}
 
 
-class TaskConditionedEnv(VecEnvWrapper):
+class TaskConditionedEnv(ConditionedEnv):
     """The box scene with a task: reward = minus the distance to the episode's goal, each control step.
 
-    Observation groups: ``policy`` = [state, goal], ``state``, ``box_pose``, ``discovery`` and ``skill`` (= the
-    goal: the vector the policy is conditioned on, which is what SASD's safety critic update needs for a').
+    Observation groups as :class:`~safe_skills.envs.wrapper.ConditionedEnv` makes them, with the goal as the
+    condition: ``skill`` is the goal, the vector the policy is conditioned on, which is what SASD's safety
+    critic update needs for a'. A reset draws new goals for the worlds reset.
     """
 
     def __init__(self, env, task: BoxTask, reward_scale: float = 1.0) -> None:
         super().__init__(env)
         self.task = task
         self.reward_scale = float(reward_scale)
-        self.state_dim = env.get_observations()["policy"].shape[-1]
         self.outcomes = _EpisodeOutcomes(self.num_envs, torch.device(self.device))
         self.task.resample(env.get_observations()["box_pose"])
         self._obs = self._compose(env.get_observations())
 
-    def _compose(self, env_obs: TensorDict) -> TensorDict:
-        return self._conditioned_obs(env_obs, self.task.goal_obs)
+    def _condition(self) -> torch.Tensor:
+        return self.task.goal_obs
 
-    def get_observations(self) -> TensorDict:
-        """The current observations with the current goals."""
-        return self._obs
-
-    def reset(self, env_mask: torch.Tensor | None = None) -> TensorDict:
-        """Reset worlds (all when ``None``) and draw new goals for them."""
-        env_obs = self.env.reset(env_mask)
-        self.task.resample(env_obs["box_pose"], None if env_mask is None else env_mask.to(torch.bool))
-        self._obs = self._compose(env_obs)
-        return self._obs
+    def _on_reset(self, env_obs: TensorDict, mask: torch.Tensor | None) -> None:
+        self.task.resample(env_obs["box_pose"], mask)
 
     def step(self, actions: torch.Tensor):
         """One control step; the reward is -distance(s_{t+1}, g) before any reset."""
         env_obs, _, dones, extras = self.env.step(actions)
-        self._add_next_discovery(self.env, extras)
+        self._with_next_discovery(extras)
         done = dones.to(torch.bool)
         reward = self.task.reward(extras["next_box_pose"])
         self.outcomes.accumulate(reward)
@@ -103,7 +95,7 @@ class TaskConditionedEnv(VecEnvWrapper):
         return self._obs, reward * self.reward_scale, dones, extras
 
 
-class HierarchicalSkillEnv:
+class HierarchicalSkillEnv(VecEnvWrapper):
     """The task policy's env: an action is a skill, executed for n steps by the frozen skill policy.
 
     ``step(action)`` normalises the action onto the skill hypersphere, z = a / ||a||, runs n control steps
@@ -116,45 +108,39 @@ class HierarchicalSkillEnv:
                  reward_scale: float = 1.0, stochastic_skills: bool = False) -> None:
         if steps_per_skill < 1 or steps_per_skill > env.max_episode_length:
             raise ValueError(f"steps_per_skill={steps_per_skill} must be in [1, T={env.max_episode_length}]")
-        self.env, self.skills, self.task = env, skills, task
+        super().__init__(env, num_actions=skills.skill_dim,
+                         max_episode_length=-(-env.max_episode_length // int(steps_per_skill)))
+        self.skills, self.task = skills, task
         self.steps_per_skill = int(steps_per_skill)
         self.reward_scale = float(reward_scale)
         self.stochastic_skills = stochastic_skills
-        self.num_envs, self.num_actions = env.num_envs, skills.skill_dim
-        self.max_episode_length = -(-env.max_episode_length // self.steps_per_skill)
-        self.device = env.device
-        self.cfg = getattr(env, "cfg", {})
         dev = torch.device(self.device)
-        self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long, device=dev)
+        self._episode_length = torch.zeros(self.num_envs, dtype=torch.long, device=dev)
         self.outcomes = _EpisodeOutcomes(self.num_envs, dev)
         self.task.resample(env.get_observations()["box_pose"])
         self._obs = self._compose(env.get_observations())
 
     @property
-    def unwrapped(self):
-        """The innermost env."""
-        return self.env.unwrapped
+    def episode_length_buf(self) -> torch.Tensor:
+        """High-level steps (skills) taken in each world's running episode."""
+        return self._episode_length
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        self._episode_length = value
 
     def _compose(self, env_obs: TensorDict) -> TensorDict:
+        """Only ``policy`` = [state, goal]."""
         state = env_obs["policy"]
         return TensorDict({"policy": torch.cat([state, self.task.goal_obs], dim=-1)},
                           batch_size=[self.num_envs], device=self.device)
 
-    def get_observations(self) -> TensorDict:
-        """[state, goal] of every world."""
-        return self._obs
-
-    def reset(self, env_mask: torch.Tensor | None = None) -> TensorDict:
-        """Reset worlds (all when ``None``) and draw new goals for them."""
-        env_obs = self.env.reset(env_mask)
-        mask = None if env_mask is None else env_mask.to(torch.bool)
+    def _on_reset(self, env_obs: TensorDict, mask: torch.Tensor | None) -> None:
         self.task.resample(env_obs["box_pose"], mask)
         if mask is None:
             self.episode_length_buf.zero_()
         else:
             self.episode_length_buf.masked_fill_(mask, 0)
-        self._obs = self._compose(env_obs)
-        return self._obs
 
     def step(self, actions: torch.Tensor):
         """Hold z = a / ||a|| for n control steps of the frozen skill policy; sum the task rewards."""
