@@ -106,7 +106,7 @@ def add_user_constraints(cfg: DictConfig, reference: DictConfig) -> None:
     from safe_skills.envs.safety import CONSTRAINTS
     from safe_skills.envs.safety.registry import import_constraint_modules
 
-    import_constraint_modules(list(modules))
+    import_constraint_modules(modules)
     with open_dict(reference):
         for name, constraint in CONSTRAINTS.items():
             if name not in reference.safety:

@@ -42,7 +42,7 @@ class SafetyCfg:
         modules = entries.pop("modules", None)
         # run configs written before user constraints sat beside the built-in ones kept theirs under `extra`
         entries.update(entries.pop("extra", None) or {})
-        return cls(list(modules) if modules is not None else [], **entries)
+        return cls(modules if modules is not None else [], **entries)
 
     def __repr__(self) -> str:
         return f"SafetyCfg(modules={self.modules!r}, constraints={self.constraints!r})"
