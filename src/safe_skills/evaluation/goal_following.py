@@ -38,7 +38,8 @@ def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horiz
     pos_ok = pos_err < float(goal_cfg.position_tolerance)
     return {
         "num_goals": n, "replan_every": replan_every, "horizon": horizon,
-        "position_tolerance": float(goal_cfg.position_tolerance), "rotation_tolerance": float(goal_cfg.rotation_tolerance),
+        "position_tolerance": float(goal_cfg.position_tolerance),
+        "rotation_tolerance": float(goal_cfg.rotation_tolerance),
         "position_success_rate": float(pos_ok.float().mean()),
         "pose_success_rate": float(task.success(final).float().mean()),
         "mean_final_position_error_m": float(pos_err.mean()),

@@ -53,8 +53,8 @@ def evaluate_repertoire(env, skills: FrozenSkills, eval_cfg: Any, *, t_train: in
     result["safety_rate_per_n"] = {str(n): per_n[n] for n in ns}
     result["constraint_violation_rate_per_n"] = {str(n): per_n_constraints[n] for n in ns}
     result["safety_rate_over_horizon"] = {str(n): [float(v) for v in curves[n]] for n in ns}
-    result["safety_rate_at_horizon"] = {str(n): {str(h): float(curves[n][h - 1]) for h in summary_horizons(t_train, horizon)}
-                                        for n in ns}
+    horizons = summary_horizons(t_train, horizon)
+    result["safety_rate_at_horizon"] = {str(n): {str(h): float(curves[n][h - 1]) for h in horizons} for n in ns}
     result["constraint_time_course"] = {name: [float(v) for v in time_course[:, k]] for k, name in enumerate(names)}
     result["faults_per_n"] = {str(n): faults[n] for n in ns}
     files.append(plots.plot_safety_vs_n(per_n, n_train, out / "safety_vs_n.png", label).name)
@@ -69,8 +69,8 @@ def evaluate_repertoire(env, skills: FrozenSkills, eval_cfg: Any, *, t_train: in
 
     # 3. zero-shot goal following: z = normalise(phi(g) - phi(s)), re-planned every n steps
     if e.goal.enabled:
-        g = goal_following(env, skills, e.goal, seed=seed, horizon=t_train, replan_every=int(e.goal.replan_every or n_train),
-                           stochastic=stochastic)
+        g = goal_following(env, skills, e.goal, seed=seed, horizon=t_train,
+                           replan_every=int(e.goal.replan_every or n_train), stochastic=stochastic)
         result["goal_following"] = g
         print(f"[eval] goal following: success {g['position_success_rate']:.3f} (position), "
               f"{g['pose_success_rate']:.3f} (pose), safety rate {g['safety_rate']:.3f}", flush=True)
@@ -107,7 +107,7 @@ def _coverage(env, skills: FrozenSkills, e: Any, *, n_train: int, seed: int, sto
         "start_cells_3d": metrics.unique_cells(positions[:1], cell, dims=3),
         **motion,
     }
-    print(f"[eval] coverage: {coverage['cells_3d']} cells of {cell} m ({coverage['cells_xy']} in x-y) over {k_skills} "
-          f"skills; mean displacement {motion['mean_displacement_m']:.3f} m, rotation {motion['mean_rotation_rad']:.3f} "
-          "rad", flush=True)
+    print(f"[eval] coverage: {coverage['cells_3d']} cells of {cell} m ({coverage['cells_xy']} in x-y) over "
+          f"{k_skills} skills; mean displacement {motion['mean_displacement_m']:.3f} m, rotation "
+          f"{motion['mean_rotation_rad']:.3f} rad", flush=True)
     return coverage, positions

@@ -2,8 +2,8 @@
 
 A constraint is a Warp kernel and its settings, a dataclass subclassing :class:`ConstraintCfg` that names
 both (``class BoxTiltCfg(ConstraintCfg, name="box_tilt", kernel=box_tilt_kernel)``): defining the class
-registers the constraint (:func:`register_constraint`). The kernel runs with one thread per world and ORs ``1 << bit`` into
-``mask[world]`` when that world's state violates the constraint. Its arguments are the
+registers the constraint (:func:`register_constraint`). The kernel runs with one thread per world and ORs
+``1 << bit`` into ``mask[world]`` when that world's state violates the constraint. Its arguments are the
 :class:`~safe_skills.envs.safety.scene_view.SceneView`, then the settings' :meth:`ConstraintCfg.kernel_inputs`,
 then ``bit`` and ``mask``. A constraint's bit is its place in :data:`CONSTRAINTS`: the registration order,
 with the paper's five first (``safe_skills.envs.safety`` registers them). docs/safety.md shows how to add one.
@@ -92,10 +92,12 @@ def register_constraint(name: str, config_type: type[ConstraintCfg], kernel: wp.
     if not (isinstance(config_type, type) and issubclass(config_type, ConstraintCfg)):
         raise ValueError(f"the settings of safety constraint {name!r} must subclass ConstraintCfg, got {config_type!r}")
     if not isinstance(kernel, wp.Kernel):
-        raise ValueError(f"safety constraint {name!r} needs a Warp kernel (a function under @wp.kernel), got {kernel!r}")
+        raise ValueError(f"safety constraint {name!r} needs a Warp kernel (a function under @wp.kernel), "
+                         f"got {kernel!r}")
     known = CONSTRAINTS.get(name)
     if known is not None and known.config_type.__module__ != config_type.__module__:
-        raise ValueError(f"a safety constraint named {name!r} is already registered (by {known.config_type.__module__})")
+        raise ValueError(f"a safety constraint named {name!r} is already registered "
+                         f"(by {known.config_type.__module__})")
     if known is None and len(CONSTRAINTS) >= MAX_CONSTRAINTS:
         raise ValueError(f"at most {MAX_CONSTRAINTS} safety constraints fit the int32 mask")
     CONSTRAINTS[name] = Constraint(name, config_type, kernel)
