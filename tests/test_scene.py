@@ -12,6 +12,7 @@ import torch
 from safe_skills.config_utils import ConfigError
 from safe_skills.envs.ambidex_box_cfg import ActionCfg
 from safe_skills.envs.safety import CONSTRAINTS
+from safe_skills.envs.scripted import write_state
 from safe_skills.robots.ambidex import HOME_POSE, JOINT_NAMES
 
 from conftest import make_env
@@ -46,7 +47,7 @@ def test_torque_mode_is_bit_for_bit_the_scene_of_2c1788e():
 
 def test_impedance_law_holds_home_and_tracks_a_target_like_its_stiffness():
     env = make_env(num_envs=2, deterministic_reset=True, decimation=8)
-    assert env.control_hz == pytest.approx(25.0)
+    assert 1.0 / env.control_dt == pytest.approx(25.0)  # the policy rate
     # gains from the joint inertias at home: every joint a critically damped 1.5 Hz oscillator
     omega = 2 * np.pi * 1.5
     assert np.allclose(env.stiffness, env.joint_inertia * omega**2)
@@ -129,7 +130,7 @@ def test_an_impact_gets_the_same_contact_verdict_at_200_and_1000_hz_physics(spee
     verdicts = []
     for physics_hz, decimation in ((200.0, 8), (1000.0, 40)):
         env = make_env(num_envs=1, deterministic_reset=True, physics_hz=physics_hz, decimation=decimation)
-        env.write_state(box_velocity=np.array([[0.0, -speed, 0.0]], dtype=np.float32))
+        write_state(env, box_velocity=np.array([[0.0, -speed, 0.0]], dtype=np.float32))
         seen, _ = run_script(env, lambda t: torch.zeros(1, 14), 6)
         verdicts.append(bool(seen[0] & BIT["contact_force"]))
     assert verdicts == [unsafe, unsafe]
