@@ -1,22 +1,10 @@
-"""The ``safe-skills`` command line, run as a user would (subprocess, CPU)."""
+"""The ``safe-skills`` command line, run as a user would (CPU)."""
 
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def run_cli(*args: str, cwd: Path, python_path: tuple[Path, ...] = ()) -> subprocess.CompletedProcess:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src"), *map(str, python_path), env.get("PYTHONPATH", "")])
-    return subprocess.run(
-        [sys.executable, "-m", "safe_skills", *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600
-    )
+from cli_runner import run_cli
 
 
 def test_rollout_prints_rates_and_writes_json(tmp_path):
@@ -89,7 +77,8 @@ class BoxBelowCfg(ConstraintCfg, name="box_below", kernel=box_below_kernel):
 
 
 def test_a_constraint_from_a_user_module_fires_and_is_reported(tmp_path):
-    """A sixth constraint: one module on PYTHONPATH, named in safety.modules, configured like the built-in ones."""
+    """A sixth constraint: one module on PYTHONPATH, named in safety.modules, configured like the built-in ones.
+    (In this process: the runner takes the registration back, so later tests see the five built-in ones.)"""
     plugins = tmp_path / "plugins"
     plugins.mkdir()
     (plugins / "my_constraints.py").write_text(USER_CONSTRAINT)

@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from test_cli import ROOT, run_cli
+from cli_runner import ROOT, run_cli
 
-TINY = ["+experiment=sasd_eps005", "env.num_envs=2", "env.episode_length=30", "skill.steps_per_skill=10",
+TINY = ["+experiment=sasd_eps005", "env.num_envs=2", "env.decimation=2", "env.episode_length=30", "skill.steps_per_skill=10",
         "device=cpu", "train.num_steps_per_env=8"]
 
 
@@ -24,15 +24,6 @@ def assert_clean_failure(proc: subprocess.CompletedProcess, code: int, *phrases:
     for phrase in phrases:
         assert phrase in proc.stderr, (phrase, proc.stderr)
     assert "Traceback" not in proc.stderr + proc.stdout
-
-
-@pytest.fixture(scope="module")
-def tiny_checkpoint(tmp_path_factory) -> Path:
-    """A one-iteration SASD run of two worlds (30-step episodes)."""
-    run_dir = tmp_path_factory.mktemp("tiny") / "run"
-    proc = run_cli("train", *TINY, "train.max_iterations=1", f"hydra.run.dir={run_dir}", cwd=run_dir.parent)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return run_dir / "checkpoints" / "latest.pt"
 
 
 def test_unwritable_and_impossible_run_directories(tmp_path):
@@ -88,16 +79,16 @@ def test_random_bytes_checkpoint_gets_our_message(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["junk.pt"]
 
 
-def test_resume_refuses_changed_environment_settings_and_names_them(tiny_checkpoint, tmp_path):
+def test_resume_refuses_changed_environment_settings_and_names_them(skill_checkpoint, tmp_path):
     proc = run_cli("train", *TINY, "env.episode_length=20", "algo.epsilon=0.1", "train.max_iterations=2",
-                   f"resume={tiny_checkpoint}", cwd=tmp_path)
+                   f"resume={skill_checkpoint}", cwd=tmp_path)
     assert_clean_failure(proc, 2, "env.episode_length: checkpoint 30, now 20", "algo.epsilon: checkpoint 0.05, now 0.1",
                          "resume_allow_changes=true")
     assert not (tmp_path / "runs").exists()
     # the batch size may change; with the switch, other changes are listed as a warning, before the model dumps
     out = tmp_path / "resumed"
     proc = run_cli("train", *TINY, "env.num_envs=3", "algo.epsilon=0.1", "resume_allow_changes=true",
-                   "train.max_iterations=2", "log.verbose=true", f"resume={tiny_checkpoint}", f"hydra.run.dir={out}",
+                   "train.max_iterations=2", "log.verbose=true", f"resume={skill_checkpoint}", f"hydra.run.dir={out}",
                    cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     warning = proc.stdout.index("algo.epsilon: checkpoint 0.05, now 0.1")

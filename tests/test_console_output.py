@@ -16,10 +16,11 @@ import torch
 
 from safe_skills.commands.console import ConsoleTee, _LineLog, console_log, strip_ansi
 from safe_skills.runners.progress import TrainingProgress, format_duration, format_number
-from test_cli import ROOT, run_cli
+from cli_runner import ROOT, run_cli
 
-# the README's main job, with fewer worlds and steps so that 20 iterations take seconds
-MAIN_JOB = ["train", "+experiment=sasd_eps005", "device=cpu", "env.num_envs=4", "train.num_steps_per_env=4"]
+# the README's main job, with fewer worlds, steps and physics substeps so that 20 iterations take seconds
+MAIN_JOB = ["train", "+experiment=sasd_eps005", "device=cpu", "env.num_envs=4", "env.decimation=2",
+            "train.num_steps_per_env=4"]
 
 
 def test_line_log_keeps_what_a_terminal_finally_shows(tmp_path):
@@ -129,7 +130,8 @@ def test_main_job_on_a_terminal_has_one_live_progress_line(tmp_path):
     out = tmp_path / "run"
     primary, secondary = pty.openpty()
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), COLUMNS="100")
-    proc = subprocess.Popen([sys.executable, "-m", "safe_skills", *MAIN_JOB, f"hydra.run.dir={out}"], cwd=tmp_path,
+    proc = subprocess.Popen([sys.executable, "-m", "safe_skills", *MAIN_JOB, "train.max_iterations=8",
+                             f"hydra.run.dir={out}"], cwd=tmp_path,
                             env=env, stdin=subprocess.DEVNULL, stdout=secondary, stderr=secondary)
     os.close(secondary)
     chunks, deadline = [], time.monotonic() + 600
@@ -150,7 +152,7 @@ def test_main_job_on_a_terminal_has_one_live_progress_line(tmp_path):
     assert "ETA" in screen and "next steps:" in screen and "Traceback" not in screen
     log = (out / "cli.log").read_text()
     assert "\r" not in log and "\x1b[" not in log and "%|" not in log.replace(" ", "")
-    assert "[train] iteration 20/20" in log and "next steps:" in log
+    assert "[train] iteration 8/8" in log and "next steps:" in log
     assert strip_ansi(log) == log
 
 

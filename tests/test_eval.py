@@ -4,17 +4,12 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
-import pytest
 import torch
 
 from safe_skills.evaluation import metrics
 from safe_skills.rotations import rotation_angle, yaw_rotation
-from test_cli import run_cli
-
-SHORT = ["env.num_envs=8", "env.decimation=2", "env.episode_length=30", "skill.steps_per_skill=10", "device=cpu",
-         "train.num_steps_per_env=8"]
+from cli_runner import run_cli
 
 
 def test_unique_cells_counts_hand_made_paths():
@@ -48,18 +43,10 @@ def test_rotation_angle_and_per_skill_motion():
     assert math.isclose(motion["mean_rotation_rad"], 0.2, rel_tol=1e-3)
 
 
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory) -> Path:
-    run_dir = tmp_path_factory.mktemp("evaltrain") / "run"
-    proc = run_cli("train", *SHORT, "train.max_iterations=1", f"hydra.run.dir={run_dir}", cwd=run_dir.parent)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return run_dir / "checkpoints" / "latest.pt"
-
-
-def test_goal_skill_points_from_phi_s_toward_phi_g(checkpoint):
+def test_goal_skill_points_from_phi_s_toward_phi_g(skill_checkpoint):
     from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
 
-    skills = FrozenSkills(read_skill_checkpoint(checkpoint), "cpu")
+    skills = FrozenSkills(read_skill_checkpoint(skill_checkpoint), "cpu")
     gen = torch.Generator().manual_seed(1)
     s, g = torch.randn(32, 12, generator=gen), torch.randn(32, 12, generator=gen)
     z = skills.goal_skill(s, g)
@@ -72,9 +59,9 @@ def test_goal_skill_points_from_phi_s_toward_phi_g(checkpoint):
     assert not any(p.requires_grad for p in skills.parameters())
 
 
-def test_eval_writes_eval_json_and_plots(checkpoint, tmp_path):
+def test_eval_writes_eval_json_and_plots(skill_checkpoint, tmp_path):
     out = tmp_path / "eval"
-    proc = run_cli("eval", f"checkpoint={checkpoint}", "env.num_envs=8", "device=cpu",
+    proc = run_cli("eval", f"checkpoint={skill_checkpoint}", "env.num_envs=8", "device=cpu",
                    "eval.steps_per_skill=[5,10,30]", "eval.render.steps=12", "eval.render.num_skills=2",
                    f"hydra.run.dir={out}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -104,20 +91,20 @@ def test_eval_writes_eval_json_and_plots(checkpoint, tmp_path):
     assert "safety@T_train" in proc.stdout
 
 
-def test_eval_compares_several_checkpoints(checkpoint, tmp_path):
+def test_eval_compares_several_checkpoints(skill_checkpoint, tmp_path):
     out = tmp_path / "cmp"
-    proc = run_cli("eval", f"checkpoints=[{checkpoint},{checkpoint}]", "env.num_envs=4", "device=cpu",
+    proc = run_cli("eval", f"checkpoints=[{skill_checkpoint},{skill_checkpoint}]", "env.num_envs=4", "device=cpu",
                    "eval.steps_per_skill=[10]", "eval.goal.enabled=false", "eval.render.enabled=false",
                    f"hydra.run.dir={out}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = json.loads((out / "compare.json").read_text())
     assert len(rows) == 2 and rows[0]["label"] == "SASD eps=0.05"
-    assert rows[0]["safety_rate_per_n"] == rows[1]["safety_rate_per_n"]  # same checkpoint, same seeds
+    assert rows[0]["safety_rate_per_n"] == rows[1]["safety_rate_per_n"]  # same skill_checkpoint, same seeds
     assert (out / "compare.png").stat().st_size > 1000
     assert "| SASD eps=0.05 |" in (out / "compare.md").read_text()
 
 
-def test_eval_bad_input_gives_clear_errors(checkpoint, tmp_path):
+def test_eval_bad_input_gives_clear_errors(skill_checkpoint, tmp_path):
     proc = run_cli("eval", f"checkpoint={tmp_path / 'missing.pt'}", "device=cpu", f"hydra.run.dir={tmp_path / 'a'}",
                    cwd=tmp_path)
     assert proc.returncode == 2 and "missing.pt does not exist" in proc.stderr
@@ -127,6 +114,6 @@ def test_eval_bad_input_gives_clear_errors(checkpoint, tmp_path):
     torch.save({"fingerprint": {"format": "something-else"}}, other)
     proc = run_cli("eval", f"checkpoint={other}", "device=cpu", f"hydra.run.dir={tmp_path / 'c'}", cwd=tmp_path)
     assert proc.returncode == 2 and "format 'something-else'" in proc.stderr
-    proc = run_cli("eval", f"checkpoint={checkpoint}", "device=cpu", "eval.steps_per_skill=[0,10]",
+    proc = run_cli("eval", f"checkpoint={skill_checkpoint}", "device=cpu", "eval.steps_per_skill=[0,10]",
                    f"hydra.run.dir={tmp_path / 'd'}", cwd=tmp_path)
     assert proc.returncode == 2 and "eval.steps_per_skill" in proc.stderr

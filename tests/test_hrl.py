@@ -11,7 +11,7 @@ import torch
 from safe_skills.config_utils import ConfigError
 from safe_skills.rotations import yaw_rotation
 from safe_skills.tasks.box_tasks import BoxTask, TaskCfg
-from test_cli import run_cli
+from cli_runner import run_cli
 
 SHORT = ["env.num_envs=4", "env.decimation=2", "env.episode_length=30", "device=cpu"]
 
@@ -61,15 +61,6 @@ def test_unknown_task_is_refused():
         TaskCfg(name="push")
 
 
-@pytest.fixture(scope="module")
-def skills_checkpoint(tmp_path_factory) -> Path:
-    run_dir = tmp_path_factory.mktemp("hrltrain") / "run"
-    proc = run_cli("train", *SHORT, "skill.steps_per_skill=10", "train.num_steps_per_env=8", "train.max_iterations=1",
-                   f"hydra.run.dir={run_dir}", cwd=run_dir.parent)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return run_dir / "checkpoints" / "latest.pt"
-
-
 class _RecordingSkills(torch.nn.Module):
     """Wraps FrozenSkills and records every skill it is asked to execute."""
 
@@ -82,13 +73,13 @@ class _RecordingSkills(torch.nn.Module):
         return self.inner.act(state, skill, stochastic)
 
 
-def test_hierarchical_env_holds_z_for_n_steps_and_sums_rewards(skills_checkpoint):
+def test_hierarchical_env_holds_z_for_n_steps_and_sums_rewards(skill_checkpoint):
     from conftest import make_env
     from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
     from safe_skills.tasks.task_env import HierarchicalSkillEnv
 
     env = make_env(num_envs=3)
-    skills = _RecordingSkills(FrozenSkills(read_skill_checkpoint(skills_checkpoint), "cpu"))
+    skills = _RecordingSkills(FrozenSkills(read_skill_checkpoint(skill_checkpoint), "cpu"))
     task = BoxTask(TaskCfg(name="position"), 3, "cpu")
     hrl = HierarchicalSkillEnv(env, skills, task, steps_per_skill=7)
     assert hrl.num_actions == 3 and hrl.max_episode_length == math.ceil(env.max_episode_length / 7)
@@ -117,14 +108,14 @@ def test_hierarchical_env_holds_z_for_n_steps_and_sums_rewards(skills_checkpoint
     assert "Task/success_rate" in extras["log"] and "Safety/safety_rate" in extras["log"]
 
 
-def test_hrl_training_leaves_the_skill_policy_unchanged(skills_checkpoint, tmp_path):
+def test_hrl_training_leaves_the_skill_policy_unchanged(skill_checkpoint, tmp_path):
     from hydra import compose, initialize_config_dir
 
     from safe_skills.commands import hrl
     from safe_skills.paths import config_dir
 
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose("hrl", overrides=[*SHORT, f"skills={skills_checkpoint}", "algo.num_steps_per_env=2"])
+        cfg = compose("hrl", overrides=[*SHORT, f"skills={skill_checkpoint}", "algo.num_steps_per_env=2"])
     runner, env, skills = hrl.build(cfg, tmp_path / "run")
     before = {k: v.clone() for k, v in skills.state_dict().items()}
     runner.learn(2, init_at_random_ep_len=False)
@@ -138,9 +129,9 @@ def test_hrl_training_leaves_the_skill_policy_unchanged(skills_checkpoint, tmp_p
 
 
 @pytest.mark.parametrize("task", ["orientation", "position", "pose"])
-def test_two_iteration_hrl_run_of_each_task(skills_checkpoint, tmp_path, task):
+def test_two_iteration_hrl_run_of_each_task(skill_checkpoint, tmp_path, task):
     out = tmp_path / "run"
-    proc = run_cli("hrl", f"task={task}", f"skills={skills_checkpoint}", *SHORT, "train.max_iterations=2",
+    proc = run_cli("hrl", f"task={task}", f"skills={skill_checkpoint}", *SHORT, "train.max_iterations=2",
                    f"hydra.run.dir={out}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "[hrl] iteration 2/2" in proc.stdout
@@ -162,10 +153,10 @@ def test_saferl_two_iterations_and_resume(tmp_path):
     assert "[hrl] iteration 3/3" in proc.stdout and "after 2 iterations" in proc.stdout
 
 
-def test_hrl_bad_input(skills_checkpoint, tmp_path):
+def test_hrl_bad_input(skill_checkpoint, tmp_path):
     proc = run_cli("hrl", "task=orientation", *SHORT, f"hydra.run.dir={tmp_path / 'a'}", cwd=tmp_path)
     assert proc.returncode == 2 and "skills=null is not allowed" in proc.stderr
-    proc = run_cli("hrl", "task=push", f"skills={skills_checkpoint}", *SHORT, f"hydra.run.dir={tmp_path / 'b'}",
+    proc = run_cli("hrl", "task=push", f"skills={skill_checkpoint}", *SHORT, f"hydra.run.dir={tmp_path / 'b'}",
                    cwd=tmp_path)
     assert proc.returncode != 0 and "push" in proc.stderr and "orientation" in proc.stderr
     # an HRL checkpoint is not a skills checkpoint
@@ -182,7 +173,7 @@ def test_hrl_bad_input(skills_checkpoint, tmp_path):
                    "train.max_iterations=1", f"hydra.run.dir={other}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
     hrl_run = tmp_path / "e"
-    proc = run_cli("hrl", "task=pose", f"skills={skills_checkpoint}", *SHORT, "algo.num_steps_per_env=1",
+    proc = run_cli("hrl", "task=pose", f"skills={skill_checkpoint}", *SHORT, "algo.num_steps_per_env=1",
                    "train.max_iterations=1", f"hydra.run.dir={hrl_run}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
     proc = run_cli("hrl", "task=pose", f"skills={other / 'checkpoints' / 'latest.pt'}", *SHORT,

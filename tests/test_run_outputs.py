@@ -12,12 +12,12 @@ import torch
 from safe_skills.commands.run_dir import check_can_create, discard_run_dir, eval_dir, sweep_subdir
 from safe_skills.config_utils import ConfigError
 from safe_skills.runners.checkpoints import config_differences, point_latest, prune_checkpoints
-from test_cli import run_cli
+from cli_runner import run_cli
 
-TINY = ["+experiment=sasd_eps005", "env.num_envs=2", "env.episode_length=30", "skill.steps_per_skill=10",
+TINY = ["+experiment=sasd_eps005", "env.num_envs=2", "env.decimation=2", "env.episode_length=30", "skill.steps_per_skill=10",
         "device=cpu", "train.num_steps_per_env=8", "train.max_iterations=1"]
-QUICK_EVAL = ["device=cpu", "env.num_envs=2", "eval.steps_per_skill=[5,10]", "eval.render.enabled=false",
-              "eval.goal.enabled=false", "eval.coverage.num_skills=2"]
+QUICK_EVAL = ["device=cpu", "env.num_envs=2", "eval.steps_per_skill=[5,10]", "eval.horizon_factor=1",
+              "eval.render.enabled=false", "eval.goal.enabled=false", "eval.coverage.num_skills=2"]
 
 
 def test_sweep_subdir_names_only_swept_values_path_safe(monkeypatch):

@@ -72,15 +72,22 @@ def test_bad_testbed_config_names_the_key():
 @pytest.mark.slow
 def test_sasd_keeps_the_skills_safe_where_sd_loses_safety(tmp_path):
     """The direction of the paper's result on the known-answer testbed, seeded: 60 iterations of 512 worlds each
-    (about 1.8 M env steps). SD's skills run out of the disk; SASD's stay inside and still move."""
+    (about 0.9 M env steps). SD's skills run out of the disk; SASD's stay inside and still move. Measured
+    2026-12-15 (one thread): SASD safety 0.992 (mean actions) / 0.973 (sampled), 90 cells, 0.64 m per skill;
+    SD 0.080 / 0.057, 203 cells. At 40 iterations the SASD numbers still swing with the seed's numerics."""
     import sys
     from pathlib import Path
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
     from benchmark_testbed import train_and_judge
 
-    rows = {name: train_and_judge(name, 0, 60, "cpu", ["env.num_envs=512"], tmp_path, eval_envs=512)
-            for name in ("sasd_eps005", "sd")}
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # a seeded run's numbers depend on the thread count: one thread on every machine
+    try:
+        rows = {name: train_and_judge(name, 0, 60, "cpu", ["env.num_envs=512"], tmp_path, eval_envs=512)
+                for name in ("sasd_eps005", "sd")}
+    finally:
+        torch.set_num_threads(threads)
     sasd, sd = rows["sasd_eps005"], rows["sd"]
     assert sasd["safety_rate"] >= 0.9 and sasd["safety_rate_stochastic"] >= 0.8
     assert sd["safety_rate"] <= 0.5 and sd["safety_rate_stochastic"] <= 0.5

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from test_cli import run_cli
+from cli_runner import run_cli
 
 TRAIN = ["train", "+experiment=sasd_eps005", "env.num_envs=16", "env.decimation=2", "device=cpu",
          "train.num_steps_per_env=8"]

@@ -1,0 +1,80 @@
+"""Running ``safe-skills`` from the tests: in this process (the default) or in a fresh one.
+
+In-process calls share the imports (torch, Warp, Newton and mujoco-warp take about 7 s to import on two
+cores) and the loaded Warp kernels, so a short training costs seconds. They run ``safe_skills.cli.main``
+exactly as the console script does: same argument parsing, preflight, Hydra, exit codes and messages; what it
+prints is captured as a subprocess's would be. What a call adds to the process is taken back afterwards: the
+working directory, ``sys.argv`` and ``sys.path``, the SIGINT handler, Hydra's global state, the constraints
+that a user module registered and the modules imported from ``python_path``. A test needs
+:func:`run_cli_process` only where the process itself is what it checks: a signal, a terminal, or which
+modules get imported.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import signal
+import subprocess
+import sys
+import traceback
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_cli(*args: str, cwd: Path, python_path: tuple[Path, ...] = ()) -> subprocess.CompletedProcess:
+    """``safe-skills ARGS`` run in this process with ``cwd`` as working directory and ``python_path`` in front
+    of ``sys.path``; stdout, stderr and the exit code come back as from :func:`subprocess.run`."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    from safe_skills import cli
+    from safe_skills.commands import run_dir
+    from safe_skills.envs.safety.registry import CONSTRAINTS
+
+    out, err = io.StringIO(), io.StringIO()
+    saved_cwd, saved_argv, saved_path = os.getcwd(), list(sys.argv), list(sys.path)
+    saved_sigint, registered, modules = signal.getsignal(signal.SIGINT), dict(CONSTRAINTS), set(sys.modules)
+    GlobalHydra.instance().clear()
+    cli._state.update(created_root=None, sweep_dir=None)
+    run_dir.SWEPT_KEYS.clear()
+    code = 0
+    os.chdir(cwd)
+    sys.path[:0] = [str(p) for p in python_path]
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                cli.main(list(args))
+            except SystemExit as stop:
+                code = stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
+                if isinstance(stop.code, str):
+                    print(stop.code, file=sys.stderr)
+            except BaseException:  # what the interpreter would print for an uncaught exception
+                traceback.print_exc()
+                code = 1
+    finally:
+        os.chdir(saved_cwd)
+        sys.argv, sys.path[:] = saved_argv, saved_path
+        signal.signal(signal.SIGINT, saved_sigint)
+        GlobalHydra.instance().clear()
+        CONSTRAINTS.clear()
+        CONSTRAINTS.update(registered)
+        roots = [str(Path(p).resolve()) for p in python_path]
+        for name in set(sys.modules) - modules:
+            if any(str(getattr(sys.modules[name], "__file__", None) or "").startswith(r) for r in roots):
+                del sys.modules[name]
+    return subprocess.CompletedProcess(["safe-skills", *args], code, out.getvalue(), err.getvalue())
+
+
+def process_env(python_path: tuple[Path, ...] = (), **extra: str) -> dict[str, str]:
+    """The environment of a fresh ``python -m safe_skills``: this checkout's ``src`` first on PYTHONPATH."""
+    env = dict(os.environ, **extra)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src"), *map(str, python_path), env.get("PYTHONPATH", "")])
+    return env
+
+
+def run_cli_process(*args: str, cwd: Path, python_path: tuple[Path, ...] = ()) -> subprocess.CompletedProcess:
+    """``python -m safe_skills ARGS`` in a fresh process, as a user runs it."""
+    return subprocess.run([sys.executable, "-m", "safe_skills", *args], cwd=cwd, env=process_env(python_path),
+                          capture_output=True, text=True, timeout=600)
