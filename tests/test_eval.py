@@ -60,9 +60,10 @@ def test_goal_skill_points_from_phi_s_toward_phi_g(skill_checkpoint):
 
 
 def test_eval_writes_eval_json_and_plots(skill_checkpoint, tmp_path):
+    # the animation is shorter than one skill (6 < n_train = 10): it holds the first skill
     out = tmp_path / "eval"
     proc = run_cli("eval", f"checkpoint={skill_checkpoint}", "env.num_envs=8", "device=cpu",
-                   "eval.steps_per_skill=[5,10,30]", "eval.render.steps=12", "eval.render.num_skills=2",
+                   "eval.steps_per_skill=[5,10,30]", "eval.render.steps=6", "eval.render.num_skills=2",
                    f"hydra.run.dir={out}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads((out / "eval.json").read_text())

@@ -76,7 +76,8 @@ def run_skill_rollouts(
         raise ValueError(f"the env's episode length ({env.max_episode_length}) must exceed the horizon ({horizon})")
     n, dev = env.num_envs, torch.device(env.device)
     names = env.safety.names
-    sampler = SkillSampler(n, skills.skill_dim, steps_per_skill, horizon, dev, seed=seed)
+    # a rollout shorter than one skill (an animation of a few steps) holds its first skill throughout
+    sampler = SkillSampler(n, skills.skill_dim, steps_per_skill, max(horizon, steps_per_skill), dev, seed=seed)
     obs = env.reset()
     if choose_skill is not None:
         sampler.skills.copy_(choose_skill(obs["box_pose"], obs["policy"], torch.ones(n, dtype=torch.bool, device=dev)))
