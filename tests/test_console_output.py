@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import math
 import os
 import pty
 import re
@@ -89,6 +90,14 @@ def test_live_line_is_rewritten_in_place_and_fits_the_terminal(monkeypatch):
     assert format_number(float("nan")) == "-" and format_number(0.5, 3) == "0.500"
 
 
+def _events_values(run_dir: Path, tag: str) -> list[float]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run_dir))
+    events.Reload()
+    return [s.value for s in events.Scalars(tag)]
+
+
 def _events_steps(run_dir: Path, tag: str) -> list[int]:
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -118,6 +127,12 @@ def test_main_job_in_a_pipe_prints_few_plain_lines_and_counts_from_one(tmp_path)
     assert os.path.samefile(latest, out / "checkpoints" / "model_20.pt")
     assert torch.load(out / "checkpoints" / "model_15.pt", weights_only=True)["iter"] == 15
     assert _events_steps(out, "SASD/lambda") == list(range(1, 21))
+    # TensorBoard's safety rate: NaN until episodes finish, finite from that iteration on, the printed one last
+    rates = _events_values(out, "Safety/safety_rate")
+    first = next(k for k, rate in enumerate(rates) if math.isfinite(rate))
+    assert all(math.isfinite(rate) for rate in rates[first:]), rates
+    (done,) = [line for line in lines if line.startswith("[train] done:")]
+    assert f"safety rate {rates[-1]:.3f}" in done, (done, rates[-1])
     assert _events_steps(out, "Loss/surrogate") == list(range(1, 21))
     # cli.log holds what the console showed, stderr included
     log_lines = (out / "cli.log").read_text().splitlines()

@@ -136,6 +136,10 @@ def test_two_iteration_hrl_run_of_each_task(skill_checkpoint, tmp_path, task):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "[hrl] iteration 2/2" in proc.stdout
     _check_events(out, ("Task/success_rate", "Task/mean_reward_per_step", "Task/step_reward", "Safety/safety_rate"))
+    # the first episodes (T = 30) end half-way through iteration 1 (6 skills x n = 10): it logs their rate
+    for tag in ("Safety/safety_rate", "Task/success_rate"):
+        values = _event_values(out, tag)
+        assert len(values) == 2 and all(math.isfinite(v) and 0.0 <= v <= 1.0 for v in values), (tag, values)
     ckpt = torch.load(out / "checkpoints" / "latest.pt", weights_only=True)
     assert ckpt["fingerprint"]["task"] == task and ckpt["iter"] == 2
 
@@ -180,6 +184,14 @@ def test_hrl_bad_input(skill_checkpoint, tmp_path):
                    "algo.num_steps_per_env=1", "train.max_iterations=2", f"resume={hrl_run / 'checkpoints' / 'latest.pt'}",
                    f"hydra.run.dir={tmp_path / 'f'}", cwd=tmp_path)
     assert proc.returncode == 2 and "skill_dim" in proc.stderr
+
+
+def _event_values(run_dir: Path, tag: str) -> list[float]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run_dir))
+    events.Reload()
+    return [s.value for s in events.Scalars(tag)]
 
 
 def _check_events(run_dir: Path, tags: tuple[str, ...]) -> None:

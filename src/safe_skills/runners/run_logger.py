@@ -19,6 +19,9 @@ class RunLogger(Logger):
       names count from 1, so ``model_20.pt`` holds 20 iterations and sits at step 20.
     - The library's per-iteration console block (about 20 lines) and its git messages are printed only
       when ``verbose``; ``on_iteration`` is called with the log arguments after each iteration.
+    - An env metric that is NaN at some steps of an iteration (the safety rate before any episode has
+      finished) and finite at later ones is averaged over the finite ones; the library's mean would be NaN
+      for the whole iteration in which the first episodes finish.
     """
 
     def __init__(self, *args, verbose: bool = False, on_iteration: Callable[[dict], None] | None = None,
@@ -57,8 +60,21 @@ class RunLogger(Logger):
             self.rewbuffer.append(returns / count)
             self.lenbuffer.append(lengths / count)
         self._finished.zero_()
+        self.ep_extras = _without_nan_before_finite(self.ep_extras)
         shifted = {**kwargs, "it": kwargs["it"] + 1, "start_it": kwargs["start_it"] + 1, "print_minimal": True}
         with hidden_output(not self.verbose):
             super().log(**shifted)
         if self.on_iteration is not None:
             self.on_iteration(kwargs)
+
+
+def _is_finite(value) -> bool:
+    return bool(torch.isfinite(torch.as_tensor(value, dtype=torch.float32)).all())
+
+
+def _without_nan_before_finite(step_logs: list[dict]) -> list[dict]:
+    """The iteration's per-step ``extras["log"]`` dicts without the NaN entries of keys that are finite at
+    another step of the iteration (a key that is NaN at every step stays: nothing to average yet)."""
+    finite_keys = {key for log in step_logs for key, value in log.items() if _is_finite(value)}
+    return [{key: value for key, value in log.items() if key not in finite_keys or _is_finite(value)}
+            for log in step_logs]
