@@ -6,6 +6,9 @@
 #
 #   bash tools/cpu_compare.sh OUT_DIR [ITERATIONS=140] [NUM_ENVS=128] [SEED=0] [EXTRA HYDRA OVERRIDES ...]
 #
+# CPU_COMPARE_RUNS picks the experiments (default "sasd_eps001 sasd_eps005 sasd_eps020 sd"), e.g.
+# CPU_COMPARE_RUNS="sasd_eps005 sd" bash tools/cpu_compare.sh OUT 140 128 1 for a second seed of the main pair.
+#
 # OUT_DIR/<run>/ holds each training run (TensorBoard events, checkpoints, eval/), OUT_DIR/compare.md the
 # table, OUT_DIR/training_curves.png and OUT_DIR/constraints.png the curves. About 55 minutes at the
 # defaults on 2 cores (2026-12-15).
@@ -28,19 +31,18 @@ evaluate() {  # evaluate RUN
 }
 t0=$(date +%s)
 stamp() { echo "[cpu_compare] $(( $(date +%s) - t0 )) s: $*"; }
-runs=(sasd_eps001 sasd_eps005 sasd_eps020 sd)
+read -r -a runs <<< "${CPU_COMPARE_RUNS:-sasd_eps001 sasd_eps005 sasd_eps020 sd}"
 overrides=("$@")
 stamp "training ${runs[*]} (${iterations} iterations, ${num_envs} worlds, seed ${seed}), two at a time"
-for pair in "0 1" "2 3"; do
-  set -- $pair
-  (train "${runs[$1]}" "${runs[$1]}" ${overrides[@]+"${overrides[@]}"}) &
-  (train "${runs[$2]}" "${runs[$2]}" ${overrides[@]+"${overrides[@]}"}) &
-  wait; stamp "trained ${runs[$1]} and ${runs[$2]}"
+for (( i = 0; i < ${#runs[@]}; i += 2 )); do
+  pair=("${runs[@]:i:2}")
+  for run in "${pair[@]}"; do (train "$run" "$run" ${overrides[@]+"${overrides[@]}"}) & done
+  wait; stamp "trained ${pair[*]}"
 done
-for pair in "0 1" "2 3"; do
-  set -- $pair
-  (evaluate "${runs[$1]}") & (evaluate "${runs[$2]}") &
-  wait; stamp "evaluated ${runs[$1]} and ${runs[$2]}"
+for (( i = 0; i < ${#runs[@]}; i += 2 )); do
+  pair=("${runs[@]:i:2}")
+  for run in "${pair[@]}"; do (evaluate "$run") & done
+  wait; stamp "evaluated ${pair[*]}"
 done
 python - "$out" "${runs[@]}" <<'PY'
 import json, sys
