@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import random
 import signal
 import subprocess
 import sys
@@ -67,9 +68,26 @@ def test_failure_after_the_run_directory_was_made_removes_it(tmp_path):
     assert not (tmp_path / "runs").exists(), list((tmp_path / "runs").rglob("*"))
 
 
+def test_any_garbage_checkpoint_gets_our_message(tmp_path):
+    """Random bytes make torch's reader fail in many ways (measured: 1 in 12 raised a bare IndexError or
+    KeyError, with a pickle-protocol warning first): every one is our message, and nothing else is printed."""
+    import warnings
+
+    from safe_skills.runners.checkpoints import CheckpointError, load_checkpoint
+
+    rng = random.Random(0)
+    junk = tmp_path / "junk.pt"
+    for _ in range(300):
+        junk.write_bytes(rng.randbytes(4096))
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            with pytest.raises(CheckpointError, match="not a complete PyTorch file"):
+                load_checkpoint(junk)
+
+
 def test_random_bytes_checkpoint_gets_our_message(tmp_path):
     junk = tmp_path / "junk.pt"
-    junk.write_bytes(os.urandom(4096))
+    junk.write_bytes(random.Random(1).randbytes(4096))
     proc = run_cli("train", *TINY, f"resume={junk}", cwd=tmp_path)
     assert_clean_failure(proc, 2, f"checkpoint {junk} cannot be read as a safe-skills checkpoint",
                          "not a complete PyTorch file")

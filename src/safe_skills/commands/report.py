@@ -8,7 +8,7 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from safe_skills.config_utils import require
-from safe_skills.runners.progress import format_duration, format_number
+from safe_skills.runners.progress import format_duration
 
 CHECKPOINT_CONTENTS = "networks and their optimiser states for resume, lambda, normalisers, run config"
 

@@ -14,7 +14,7 @@ import os
 import pickle
 import re
 import tempfile
-import zipfile
+import warnings
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -88,7 +88,9 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device | None = 
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist (resume=/checkpoint=/skills= expect a .pt file)")
     try:
-        payload = torch.load(path, map_location=map_location, weights_only=True)
+        with warnings.catch_warnings():  # garbage bytes read as a pickle header warn of an odd protocol first
+            warnings.simplefilter("ignore", UserWarning)
+            payload = torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as err:
         if "Unsupported global" in str(err):
             raise CheckpointError(
@@ -96,7 +98,7 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device | None = 
                 "checkpoints with torch.load(weights_only=True) and will not run the code a file like this can "
                 "carry. Use a checkpoint written by safe-skills.") from err
         raise CheckpointError(_unreadable(path)) from err
-    except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile) as err:
+    except Exception as err:  # noqa: BLE001 - any parser failure (IndexError, KeyError, ... on garbage) is ours
         raise CheckpointError(_unreadable(path)) from err
     if not isinstance(payload, dict) or "fingerprint" not in payload:
         raise CheckpointError(f"checkpoint {path} is not a safe-skills checkpoint (a PyTorch file, but with no "
