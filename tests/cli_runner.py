@@ -5,9 +5,9 @@ cores) and the loaded Warp kernels, so a short training costs seconds. They run 
 exactly as the console script does: same argument parsing, preflight, Hydra, exit codes and messages; what it
 prints is captured as a subprocess's would be. What a call adds to the process is taken back afterwards: the
 working directory, ``sys.argv`` and ``sys.path``, the SIGINT handler, Hydra's global state, the constraints
-that a user module registered and the modules imported from ``python_path``. A test needs
-:func:`run_cli_process` only where the process itself is what it checks: a signal, a terminal, or which
-modules get imported.
+that a user module registered and the modules imported from ``python_path``. A test starts a fresh
+process (with :func:`process_env`) only where the process itself is what it checks: a signal, a terminal,
+or which modules get imported.
 """
 
 from __future__ import annotations
@@ -30,15 +30,12 @@ def run_cli(*args: str, cwd: Path, python_path: tuple[Path, ...] = ()) -> subpro
     from hydra.core.global_hydra import GlobalHydra
 
     from safe_skills import cli
-    from safe_skills.commands import run_dir
     from safe_skills.envs.safety.registry import CONSTRAINTS
 
     out, err = io.StringIO(), io.StringIO()
     saved_cwd, saved_argv, saved_path = os.getcwd(), list(sys.argv), list(sys.path)
     saved_sigint, registered, modules = signal.getsignal(signal.SIGINT), dict(CONSTRAINTS), set(sys.modules)
     GlobalHydra.instance().clear()
-    cli._state.update(created_root=None, sweep_dir=None)
-    run_dir.SWEPT_KEYS.clear()
     code = 0
     os.chdir(cwd)
     sys.path[:0] = [str(p) for p in python_path]
@@ -70,11 +67,7 @@ def run_cli(*args: str, cwd: Path, python_path: tuple[Path, ...] = ()) -> subpro
 def process_env(python_path: tuple[Path, ...] = (), **extra: str) -> dict[str, str]:
     """The environment of a fresh ``python -m safe_skills``: this checkout's ``src`` first on PYTHONPATH."""
     env = dict(os.environ, **extra)
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src"), *map(str, python_path), env.get("PYTHONPATH", "")])
+    entries = [str(ROOT / "src"), *map(str, python_path), *env.get("PYTHONPATH", "").split(os.pathsep)]
+    env["PYTHONPATH"] = os.pathsep.join(e for e in entries if e)
     return env
 
-
-def run_cli_process(*args: str, cwd: Path, python_path: tuple[Path, ...] = ()) -> subprocess.CompletedProcess:
-    """``python -m safe_skills ARGS`` in a fresh process, as a user runs it."""
-    return subprocess.run([sys.executable, "-m", "safe_skills", *args], cwd=cwd, env=process_env(python_path),
-                          capture_output=True, text=True, timeout=600)

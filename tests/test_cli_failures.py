@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import random
 import signal
 import subprocess
@@ -13,7 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from cli_runner import ROOT, run_cli
+from cli_runner import process_env, run_cli
 
 TINY = ["+experiment=sasd_eps005", "env.num_envs=2", "env.decimation=2", "env.episode_length=30", "skill.steps_per_skill=10",
         "device=cpu", "train.num_steps_per_env=8"]
@@ -53,7 +52,7 @@ def test_config_errors_come_before_warp_and_newton_are_imported(tmp_path):
             "try:\n    main(['train', '+experiment=sasd_eps005', 'algo.epsilon=1.5'])\n"
             "except SystemExit as stop:\n"
             "    print('exit', stop.code, sorted(m for m in ('warp', 'newton', 'mujoco_warp') if m in sys.modules))\n")
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+    env = process_env()
     proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
                           timeout=300)
     assert "exit 2 []" in proc.stdout, (proc.stdout, proc.stderr)
@@ -146,7 +145,7 @@ def test_ctrl_c_before_the_first_iteration_leaves_no_run_directory(tmp_path):
 
 
 def _start(*args: str, cwd: Path) -> subprocess.Popen:
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), PYTHONUNBUFFERED="1")
+    env = process_env(PYTHONUNBUFFERED="1")
     return subprocess.Popen([sys.executable, "-m", "safe_skills", *args], cwd=cwd, env=env, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 

@@ -17,7 +17,7 @@ import torch
 
 from safe_skills.commands.console import ConsoleTee, _LineLog, console_log, strip_ansi
 from safe_skills.runners.progress import TrainingProgress, format_duration, format_number
-from cli_runner import ROOT, run_cli
+from cli_runner import process_env, run_cli
 
 # the README's main job, with fewer worlds, steps and physics substeps so that 20 iterations take seconds
 MAIN_JOB = ["train", "+experiment=sasd_eps005", "device=cpu", "env.num_envs=4", "env.decimation=2",
@@ -144,7 +144,7 @@ def test_main_job_in_a_pipe_prints_few_plain_lines_and_counts_from_one(tmp_path)
 def test_main_job_on_a_terminal_has_one_live_progress_line(tmp_path):
     out = tmp_path / "run"
     primary, secondary = pty.openpty()
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), COLUMNS="100")
+    env = process_env(COLUMNS="100")
     proc = subprocess.Popen([sys.executable, "-m", "safe_skills", *MAIN_JOB, "train.max_iterations=8",
                              f"hydra.run.dir={out}"], cwd=tmp_path,
                             env=env, stdin=subprocess.DEVNULL, stdout=secondary, stderr=secondary)

@@ -104,6 +104,8 @@ def main(argv: list[str] | None = None) -> None:
     from safe_skills.paths import config_dir
 
     run_dir.register_resolvers()
+    _state.update(created_root=None, sweep_dir=None)  # per call: main() may run more than once in a process
+    run_dir.SWEPT_KEYS.clear()
     overrides, multirun, other_flags = _split_flags(rest)
     if not other_flags:  # --cfg, --help, --info ...: Hydra answers them itself and runs nothing
         try:
