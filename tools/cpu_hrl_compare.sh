@@ -8,7 +8,8 @@
 #
 # The checkpoints are `safe-skills train` ones, e.g. those of tools/cpu_compare.sh
 # (OUT/sasd_eps005/checkpoints/latest.pt and OUT/sd/checkpoints/latest.pt). OUT_DIR/<run>/ holds each run,
-# OUT_DIR/hrl_compare.md the table and OUT_DIR/hrl_curves.png the curves.
+# OUT_DIR/hrl_compare.md the table (tools/summarize_hrl_runs.py) and OUT_DIR/hrl_curves.png the curves
+# (tools/plot_training_curves.py).
 set -euo pipefail
 out=${1:?usage: bash tools/cpu_hrl_compare.sh OUT_DIR SASD_CHECKPOINT SD_CHECKPOINT [ENV_STEPS] [NUM_ENVS] [TASK] [SEED]}
 sasd=${2:?the SASD skills checkpoint}; sd=${3:?the SD skills checkpoint}
@@ -28,6 +29,10 @@ wait
 stamp "SafeRL (flat, the task reward under the same constraint), ${steps} env steps"
 OMP_NUM_THREADS=2 safe-skills hrl algo=saferl "${common[@]}" hydra.run.dir="$out/saferl" > "$out/saferl.log" 2>&1
 stamp "summary"
-python "$here/tools/summarize_hrl_runs.py" "$out" "HRL on SASD skills=$out/hrl_sasd" "HRL on SD skills=$out/hrl_sd" \
-  "SafeRL (flat)=$out/saferl"
+runs=("HRL on SASD skills=$out/hrl_sasd" "HRL on SD skills=$out/hrl_sd" "SafeRL (flat)=$out/saferl")
+python "$here/tools/summarize_hrl_runs.py" "$out" "${runs[@]}"
+curves=()
+for run in "${runs[@]}"; do curves+=(--run "$run"); done
+python "$here/tools/plot_training_curves.py" "${curves[@]}" --tag Safety/safety_rate --tag Task/success_rate \
+  --tag Task/mean_reward_per_step --out "$out/hrl_curves.png"
 stamp "done"

@@ -1,10 +1,10 @@
-"""A table and curves of `safe-skills hrl` runs from their TensorBoard events (the paper's Fig. 7 analog).
+"""The table of `safe-skills hrl` runs from their TensorBoard events (the paper's Fig. 7 analog).
 
     python tools/summarize_hrl_runs.py OUT_DIR LABEL=RUN_DIR [LABEL=RUN_DIR ...]
 
-Writes OUT_DIR/hrl_compare.md (per run: env steps, safety rate and task success over the first and the last
-fifth of the iterations, task reward per step at the end) and OUT_DIR/hrl_curves.png (safety rate, success
-and task reward per step against env steps).
+Writes OUT_DIR/hrl_compare.md: per run, the env steps, the safety rate and task success over the first and
+the last fifth of the iterations, and the task reward per step at the end. The curves come from
+tools/plot_training_curves.py (tools/cpu_hrl_compare.sh calls both).
 """
 
 from __future__ import annotations
@@ -13,21 +13,21 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from plot_training_curves import read_scalars  # noqa: E402
 
 TAGS = {"safety rate": "Safety/safety_rate", "success": "Task/success_rate", "reward/step": "Task/mean_reward_per_step"}
 
 
 def read_run(run_dir: Path) -> dict[str, np.ndarray]:
     """Env steps and the three curves of one run, one value per iteration."""
-    events = EventAccumulator(str(run_dir), size_guidance={"scalars": 0})
-    events.Reload()
-    available = events.Tags()["scalars"]
-    missing = [tag for tag in (*TAGS.values(), "Perf/env_steps") if tag not in available]
+    scalars = read_scalars(run_dir)
+    missing = [tag for tag in (*TAGS.values(), "Perf/env_steps") if tag not in scalars]
     if missing:
         raise SystemExit(f"{run_dir}: no TensorBoard scalars {missing} (is it a finished safe-skills hrl run?)")
-    curves = {name: np.array([s.value for s in events.Scalars(tag)]) for name, tag in TAGS.items()}
-    curves["env steps"] = np.array([s.value for s in events.Scalars("Perf/env_steps")])
+    curves = {name: scalars[tag][1] for name, tag in TAGS.items()}
+    curves["env steps"] = scalars["Perf/env_steps"][1]
     return curves
 
 
@@ -40,7 +40,7 @@ def fifth(values: np.ndarray, last: bool) -> float:
 
 
 def main(argv: list[str]) -> None:
-    """Parse ``OUT_DIR LABEL=RUN_DIR ...``, write the table and the curves."""
+    """Parse ``OUT_DIR LABEL=RUN_DIR ...`` and write the table."""
     if len(argv) < 2 or any("=" not in a for a in argv[1:]):
         raise SystemExit(__doc__)
     out = Path(argv[0])
@@ -54,24 +54,7 @@ def main(argv: list[str]) -> None:
                      f"{fifth(c['success'], True):.3f} | {fifth(c['reward/step'], True):.3f} |")
     (out / "hrl_compare.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
-    for ax, name in zip(axes, TAGS):
-        for label, c in runs.items():
-            ax.plot(c["env steps"], c[name], label=label)
-        ax.set_xlabel("env steps")
-        ax.set_title(name)
-        ax.grid(alpha=0.3)
-    axes[0].set_ylim(-0.02, 1.02)
-    axes[0].legend()
-    fig.tight_layout()
-    fig.savefig(out / "hrl_curves.png", dpi=110)
-    print(f"wrote {out / 'hrl_compare.md'} and {out / 'hrl_curves.png'}")
+    print(f"wrote {out / 'hrl_compare.md'}")
 
 
 if __name__ == "__main__":
