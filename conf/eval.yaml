@@ -25,7 +25,8 @@ eval:
     num_skills: 8     # box paths drawn in box_trajectories.png
   goal:
     enabled: true
-    replan_every: null       # re-choose z = normalise(phi(g) - phi(s)) every this many steps (null: n_train)
+    replan_every: [1, 5]     # re-choose z = normalise(phi(g) - phi(s)) every this many steps: one value or a list (null: n_train)
+    horizon: null            # control steps to reach a goal (null: the longest horizon, horizon_factor x T_train)
     position_range: 0.15     # goal x, y uniform within +-this of the box's start (m), on the table
     yaw_range: 3.141592653589793  # goal yaw uniform within +-this (rad)
     position_tolerance: 0.05 # success: final box position within this of the goal (m)

@@ -26,12 +26,17 @@ def test_task_reward_is_zero_at_the_goal_and_negative_elsewhere(name):
     goal_p = torch.tensor([[0.4, 0.0, -0.1], [0.5, 0.1, -0.1], [0.3, -0.1, -0.1]])
     goal_r = yaw_rotation(torch.tensor([0.0, 1.0, -2.0]))
     task.set_goals(goal_p, goal_r)
-    assert torch.allclose(task.reward(_pose(goal_p, goal_r)), torch.zeros(3), atol=1e-3)
+    at_goal = task.distance(_pose(goal_p, goal_r))
+    assert torch.allclose(at_goal, torch.zeros(3), atol=1e-3)
     assert task.success(_pose(goal_p, goal_r)).all()
     moved = _pose(goal_p + torch.tensor([0.1, 0.0, 0.0]), goal_r @ yaw_rotation(torch.tensor([0.5, 0.5, 0.5])))
-    r = task.reward(moved)
-    expected = {"orientation": -0.5, "position": -0.1, "pose": -(5.0 * 0.1 + 0.5)}[name]
-    assert torch.allclose(r, torch.full((3,), expected), atol=1e-4)
+    d = task.distance(moved)
+    expected = {"orientation": 0.5, "position": 0.1, "pose": 5.0 * 0.1 + 0.5}[name]
+    assert torch.allclose(d, torch.full((3,), expected), atol=1e-4)
+    # the paper's reward is minus the distance after the step; `progress` is how much closer the step came
+    assert torch.allclose(task.reward(d, at_goal), -at_goal)
+    progress = BoxTask(TaskCfg(name=name, reward="progress"), 3, "cpu")
+    assert torch.allclose(progress.reward(d, at_goal), d - at_goal) and (progress.reward(at_goal, d) < 0).all()
     assert not task.success(moved).any()
 
 
@@ -39,7 +44,7 @@ def test_geodesic_angle_of_a_flipped_box_is_pi():
     task = BoxTask(TaskCfg(name="orientation"), 1, "cpu")
     task.set_goals(torch.zeros(1, 3), torch.eye(3).unsqueeze(0))
     flipped = torch.diag(torch.tensor([1.0, -1.0, -1.0])).unsqueeze(0)
-    assert math.isclose(float(-task.reward(_pose(torch.zeros(1, 3), flipped))), math.pi, rel_tol=1e-5)
+    assert math.isclose(float(task.distance(_pose(torch.zeros(1, 3), flipped))), math.pi, rel_tol=1e-5)
 
 
 def test_goals_are_resampled_only_where_masked():
@@ -53,7 +58,62 @@ def test_goals_are_resampled_only_where_masked():
     assert torch.equal(task.goal_position[[0, 2, 3]], before_p[[0, 2, 3]])
     assert not torch.equal(task.goal_position[1], before_p[1])
     assert torch.equal(task.goal_rotation[[0, 2, 3]], before_r[[0, 2, 3]])
-    assert task.goal_obs.shape == (4, 12)
+    assert task.observe(start).shape == (4, 12) and task.goal_dim == 12
+
+
+@pytest.mark.parametrize("name,size", [("orientation", 9), ("position", 3), ("pose", 12)])
+def test_relative_goal_view_is_zero_at_the_goal(name, size):
+    """``goal_observation=relative`` shows what is left to do: p_g - p and R_g R^T (the identity at the goal)."""
+    task = BoxTask(TaskCfg(name=name, goal_observation="both"), 2, "cpu")
+    goal_p, goal_r = torch.tensor([[0.4, 0.1, -0.1], [0.5, 0.0, -0.1]]), yaw_rotation(torch.tensor([0.3, -2.0]))
+    task.set_goals(goal_p, goal_r)
+    view = task.observe(_pose(goal_p, goal_r))
+    assert view.shape == (2, 2 * size) and task.goal_dim == 2 * size
+    absolute, relative = view[:, :size], view[:, size:]
+    identity = torch.eye(3).reshape(9).repeat(2, 1)
+    expected_rel = {"orientation": identity, "position": torch.zeros(2, 3),
+                    "pose": torch.cat([torch.zeros(2, 3), identity], dim=-1)}[name]
+    assert torch.allclose(relative, expected_rel, atol=1e-6)
+    expected_abs = {"orientation": goal_r.reshape(2, 9), "position": goal_p,
+                    "pose": torch.cat([goal_p, goal_r.reshape(2, 9)], dim=-1)}[name]
+    assert torch.allclose(absolute, expected_abs)
+    # a box 0.1 m short in x and turned 0.5 rad short: p_g - p = +0.1 x, R_g R^T = a yaw of +0.5
+    moved = _pose(goal_p - torch.tensor([0.1, 0.0, 0.0]), goal_r @ yaw_rotation(torch.tensor([-0.5, -0.5])))
+    rel = BoxTask(TaskCfg(name="pose", goal_observation="relative"), 2, "cpu")
+    rel.set_goals(goal_p, goal_r)
+    out = rel.observe(moved)
+    assert torch.allclose(out[:, :3], torch.tensor([[0.1, 0.0, 0.0]] * 2), atol=1e-6)
+    assert torch.allclose(out[:, 3:], yaw_rotation(torch.tensor([0.5, 0.5])).reshape(2, 9), atol=1e-5)
+
+
+def test_point_reach_goals_lie_in_their_ring_and_success_is_the_tolerance():
+    from safe_skills.tasks.point_tasks import PointReachTask, PointTaskCfg
+
+    task = PointReachTask(PointTaskCfg(goal_radius=0.7, min_goal_radius=0.2, tolerance=0.1), 4096, "cpu", seed=1)
+    task.resample(torch.zeros(4096, 2))
+    r = task.goal.norm(dim=-1)
+    assert r.min() >= 0.2 - 1e-6 and r.max() <= 0.7 + 1e-6
+    # uniform over the ring's area: the share inside radius 0.5 is (0.25 - 0.04) / (0.49 - 0.04) = 0.467
+    assert abs(float((r < 0.5).float().mean()) - 0.467) < 0.03
+    angles = torch.atan2(task.goal[:, 1], task.goal[:, 0])
+    assert abs(float((angles > 0).float().mean()) - 0.5) < 0.03
+    near = task.goal + torch.tensor([0.05, 0.0])
+    assert task.success(near).all() and not task.success(task.goal + torch.tensor([0.0, 0.2])).any()
+    assert torch.allclose(task.observe(near), task.goal)
+    assert task.errors(near)["position_error"].allclose(torch.full((4096,), 0.05), atol=1e-6)
+
+
+def test_tasks_are_refused_on_the_other_scene():
+    from safe_skills.tasks.registry import task_settings
+
+    with pytest.raises(ConfigError, match="task=reach is not allowed with env=ambidex_box.*orientation, position, pose"):
+        task_settings({"name": "reach"}, "ambidex_box")
+    with pytest.raises(ConfigError, match="task=orientation is not allowed with env=pointmass.*reach"):
+        task_settings({"name": "orientation"}, "pointmass")
+    with pytest.raises(ConfigError, match="task.reward"):
+        task_settings({"name": "position", "reward": "sparse"}, "ambidex_box")
+    with pytest.raises(ConfigError, match="task.min_goal_radius"):
+        task_settings({"name": "reach", "goal_radius": 0.3, "min_goal_radius": 0.5}, "pointmass")
 
 
 def test_unknown_task_is_refused():
@@ -93,7 +153,7 @@ def test_hierarchical_env_holds_z_for_n_steps_and_sums_rewards(skill_checkpoint)
 
     def recording_step(actions):
         out = original_step(actions)
-        rewards.append(task.reward(out[3]["next_box_pose"]))
+        rewards.append(-task.distance(out[3]["next_box_pose"]))
         return out
 
     env.step = recording_step

@@ -1,7 +1,6 @@
 # Hierarchical RL on frozen skills: rsl-rl-lib's PPO for omega(z|s,g), no safety term (paper IV-C).
 name: hrl
 num_steps_per_env: 6    # high-level steps (skills) per iteration and world: 6 x n control steps
-steps_per_skill: null   # n: control steps per skill (null: the skills' n_train)
 reward_scale: 0.01      # the high-level reward is reward_scale x the sum of the n task rewards
 stochastic_skills: false  # false: the skill policy acts with its mean
 policy:

@@ -136,7 +136,12 @@ def _validate(cfg: DictConfig) -> None:
             e.coverage.num_skills, "an integer >= 1 or null")
     require(e.goal.position_tolerance > 0, "eval.goal.position_tolerance", e.goal.position_tolerance, "a length > 0")
     require(e.goal.rotation_tolerance > 0, "eval.goal.rotation_tolerance", e.goal.rotation_tolerance, "an angle > 0")
-    require(e.goal.replan_every is None or e.goal.replan_every >= 1, "eval.goal.replan_every", e.goal.replan_every,
+    replan = e.goal.replan_every
+    replan = list(replan) if OmegaConf.is_list(replan) else [replan]
+    require(len(replan) > 0 and all(k is None or (isinstance(k, int) and k >= 1) for k in replan),
+            "eval.goal.replan_every", replan, "an integer >= 1, null (n_train) or a non-empty list of them")
+    horizon = e.goal.get("horizon")
+    require(horizon is None or (isinstance(horizon, int) and horizon >= 1), "eval.goal.horizon", horizon,
             "an integer >= 1 or null")
     require(e.render.num_skills >= 1 and e.render.stride >= 1, "eval.render", OmegaConf.to_container(e.render),
             "num_skills >= 1 and stride >= 1")

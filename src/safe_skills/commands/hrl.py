@@ -6,12 +6,12 @@ import shlex
 import time
 from pathlib import Path
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from safe_skills.commands import report
-from safe_skills.commands.common import (check_device, check_env_config, check_seed, make_env, resolve_device,
-                                        resume_differences, seed_everything, warn_resume_changes)
-from safe_skills.config_utils import ConfigError, from_mapping, require
+from safe_skills.commands.common import (check_device, check_env_config, check_seed, env_name, make_env,
+                                        resolve_device, resume_differences, seed_everything, warn_resume_changes)
+from safe_skills.config_utils import ConfigError, require
 from safe_skills.runners.checkpoints import CheckpointError
 
 ALGOS = ("hrl", "saferl")
@@ -27,14 +27,14 @@ RESUME_SECTIONS = ("env", "sim", "safety", "task", "algo")
 def validate(cfg: DictConfig) -> list[str]:
     """Every check that needs no simulator (run before the run directory is made, and by :func:`run`).
     Returns the settings that differ from the resume checkpoint's where ``resume_allow_changes`` lets them."""
-    from safe_skills.tasks.box_tasks import TaskCfg
+    from safe_skills.tasks.registry import task_settings
 
     check_device(cfg.device)
     check_seed(cfg.seed)
     name = cfg.algo.get("name")
     require(name in ALGOS, "algo", name, f"one of {', '.join(ALGOS)} for `safe-skills hrl`")
-    from_mapping(TaskCfg, cfg.task, "task")
     check_env_config(cfg)
+    task_settings(cfg.task, env_name(cfg))
     num_steps = cfg.algo.num_steps_per_env
     require(isinstance(num_steps, int) and num_steps >= 1, "algo.num_steps_per_env", num_steps, "an integer >= 1")
     if name == "saferl":
@@ -62,6 +62,16 @@ def validate(cfg: DictConfig) -> list[str]:
 
 
 
+def task_env_config(cfg: DictConfig, task_cfg) -> DictConfig:
+    """``cfg`` with the task's horizon as the env's episode length (``task.episode_length``, when set)."""
+    if task_cfg.episode_length is None:
+        return cfg
+    cfg = cfg.copy()
+    with open_dict(cfg):
+        cfg.env.episode_length = int(task_cfg.episode_length)
+    return cfg
+
+
 def _mlp_cfg(section: dict, stochastic: bool) -> dict:
     cfg = {"class_name": "MLPModel", "hidden_dims": list(section["hidden_dims"]),
            "activation": section["activation"], "obs_normalization": True}
@@ -75,20 +85,20 @@ def build(cfg: DictConfig, run_dir: Path):
     """Env, task and runner of ``cfg`` (``algo.name`` hrl or saferl); returns (runner, env, skills or None)."""
     from safe_skills.runners.task_runner import TaskRunner
     from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
-    from safe_skills.tasks.box_tasks import BoxTask, TaskCfg
+    from safe_skills.tasks.registry import make_task, task_settings
     from safe_skills.tasks.task_env import HierarchicalSkillEnv, TaskConditionedEnv
 
     algo = OmegaConf.to_container(cfg.algo, resolve=True)
     name = algo.pop("name", None)
-    task_cfg = from_mapping(TaskCfg, cfg.task, "task")
+    task_cfg = task_settings(cfg.task, env_name(cfg))
     seed_everything(cfg.seed)
     verbose = bool(OmegaConf.select(cfg, "log.verbose", default=False))
     device = resolve_device(cfg.device, verbose)
     skills = ckpt = None
     if name == "hrl":
         ckpt = read_skill_checkpoint(cfg.skills)
-    base_env = make_env(cfg, device)
-    task = BoxTask(task_cfg, base_env.num_envs, device, seed=int(cfg.seed))
+    base_env = make_env(task_env_config(cfg, task_cfg), device)
+    task = make_task(task_cfg, base_env.num_envs, device, seed=int(cfg.seed))
     num_steps = int(algo.pop("num_steps_per_env"))
     policy, value = algo.pop("policy"), algo.pop("value")
     if name == "hrl":
@@ -98,8 +108,8 @@ def build(cfg: DictConfig, run_dir: Path):
             raise CheckpointError(
                 f"skills={cfg.skills} were trained on states of {fp['state_dim']} values and {fp['num_actions']} "
                 f"actions; this scene has {state_dim} and {base_env.num_actions}")
-        n = int(algo.pop("steps_per_skill") or ckpt.steps_per_skill)
-        require(1 <= n <= base_env.max_episode_length, "algo.steps_per_skill", n,
+        n = int(task_cfg.steps_per_skill or ckpt.steps_per_skill)
+        require(1 <= n <= base_env.max_episode_length, "task.steps_per_skill", n,
                 f"an integer in [1, env.episode_length = {base_env.max_episode_length}]")
         skills = FrozenSkills(ckpt, device)
         env = HierarchicalSkillEnv(base_env, skills, task, n, reward_scale=float(algo.pop("reward_scale")),
@@ -121,8 +131,12 @@ def build(cfg: DictConfig, run_dir: Path):
                    "policy_hidden_dims": list(policy["hidden_dims"]), "value_hidden_dims": list(value["hidden_dims"]),
                    **identity}
     what = f"HRL on skills {cfg.skills}" if name == "hrl" else "SafeRL (flat policy, safety critic + lambda)"
-    print(f"[hrl] task {task_cfg.name}: {what}; {base_env.num_envs} worlds on {device}; run directory "
-          f"{report.shown_path(run_dir)}", flush=True)
+    horizon = base_env.max_episode_length
+    source = "task.episode_length" if task_cfg.episode_length is not None else "env.episode_length"
+    skills_per_episode = f" = {horizon / n:g} skills of n = {n}" if name == "hrl" else ""
+    print(f"[hrl] task {task_cfg.name}: {what}; {base_env.num_envs} worlds on {device}; episodes of T = {horizon} "
+          f"control steps ({source}){skills_per_episode}; reward {task_cfg.reward}, goal observation "
+          f"{task_cfg.goal_observation}; run directory {report.shown_path(run_dir)}", flush=True)
     runner = TaskRunner(
         env, train_cfg, run_dir, device, fingerprint, run_config=OmegaConf.to_container(cfg, resolve=True),
         verbose=verbose, summary_every=OmegaConf.select(cfg, "log.summary_every", default=None),

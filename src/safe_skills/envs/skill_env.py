@@ -22,7 +22,7 @@ class SkillConditionedEnv(ConditionedEnv):
         self.skill_sampler = skill_sampler
         self._obs = self._compose(env.get_observations())
 
-    def _condition(self) -> torch.Tensor:
+    def _condition(self, env_obs: TensorDict) -> torch.Tensor:
         return self.skill_sampler.skills
 
     def _on_reset(self, env_obs: TensorDict, mask: torch.Tensor | None) -> None:

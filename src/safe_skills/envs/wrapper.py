@@ -80,12 +80,12 @@ class ConditionedEnv(VecEnvWrapper):
         super().__init__(env)
         self.state_dim = env.get_observations()["policy"].shape[-1]
 
-    def _condition(self) -> torch.Tensor:
-        """The current condition of every world, (N, condition size)."""
+    def _condition(self, env_obs: TensorDict) -> torch.Tensor:
+        """The current condition of every world, (N, condition size), given the wrapped env's observation."""
         raise NotImplementedError
 
     def _compose(self, env_obs: TensorDict) -> TensorDict:
-        state, condition = env_obs["policy"], self._condition()
+        state, condition = env_obs["policy"], self._condition(env_obs)
         groups = {key: env_obs[key] for key in env_obs.keys() if key != "policy"}
         groups.update({"policy": torch.cat([state, condition], dim=-1), "state": state,
                        "discovery": env_obs[self.discovery_group], "skill": condition.clone()})

@@ -67,13 +67,12 @@ def evaluate_repertoire(env, skills: FrozenSkills, eval_cfg: Any, *, t_train: in
     shown = positions[:, : int(e.trajectories.num_skills)].cpu().numpy()
     files.append(plots.plot_box_trajectories(shown, n_train, out / "box_trajectories.png", label).name)
 
-    # 3. zero-shot goal following: z = normalise(phi(g) - phi(s)), re-planned every n steps
+    # 3. zero-shot goal following: z = normalise(phi(g) - phi(s)), re-planned every k steps (each k of the list)
     if e.goal.enabled:
-        g = goal_following(env, skills, e.goal, seed=seed, horizon=t_train,
-                           replan_every=int(e.goal.replan_every or n_train), stochastic=stochastic)
-        result["goal_following"] = g
-        print(f"[eval] goal following: success {g['position_success_rate']:.3f} (position), "
-              f"{g['pose_success_rate']:.3f} (pose), safety rate {g['safety_rate']:.3f}", flush=True)
+        runs = goal_following_runs(env, skills, e.goal, n_train=n_train, horizon=horizon, seed=seed,
+                                   stochastic=stochastic)
+        result["goal_following"] = runs[0]  # position goals, the first re-planning interval
+        result["goal_following_runs"] = runs
 
     # 4. pictures of a few skills
     if e.render.enabled:
@@ -111,3 +110,24 @@ def _coverage(env, skills: FrozenSkills, e: Any, *, n_train: int, seed: int, sto
           f"{k_skills} skills; mean displacement {motion['mean_displacement_m']:.3f} m, rotation "
           f"{motion['mean_rotation_rad']:.3f} rad", flush=True)
     return coverage, positions
+
+
+def goal_following_runs(env, skills: FrozenSkills, goal_cfg: Any, *, n_train: int, horizon: int, seed: int,
+                        stochastic: bool) -> list[dict]:
+    """Zero-shot goal following for every re-planning interval of ``goal_cfg.replan_every`` (null: n_train), on
+    position goals, then on pose goals; each for ``goal_cfg.horizon`` steps (null: ``horizon``)."""
+    intervals = goal_cfg.replan_every
+    intervals = [intervals] if intervals is None or isinstance(intervals, int) else list(intervals)
+    intervals = [int(k or n_train) for k in intervals]
+    steps = min(int(goal_cfg.get("horizon") or horizon), horizon)
+    runs = []
+    for kind in ("position", "pose"):
+        for k in intervals:
+            g = goal_following(env, skills, goal_cfg, seed=seed, horizon=steps, replan_every=k, stochastic=stochastic,
+                               kind=kind)
+            runs.append(g)
+            rate = g["position_success_rate"] if kind == "position" else g["pose_success_rate"]
+            print(f"[eval] goal following ({kind} goals, z re-planned every {k} steps, {steps} steps): success "
+                  f"{rate:.3f}, final position error {g['mean_final_position_error_m']:.3f} m, safety rate "
+                  f"{g['safety_rate']:.3f}", flush=True)
+    return runs

@@ -29,8 +29,9 @@ def print_eval_table(result: dict) -> None:
         print(f"  {name:<18}{rate:.3f}")
     c = result["coverage"]
     print(f"coverage: {c['cells_3d']} cells ({c['cells_xy']} x-y) of {c['cell_size']} m over {c['num_skills']} skills")
-    if "goal_following" in result:
-        g = result["goal_following"]
-        print(f"goal following: position success {g['position_success_rate']:.3f}, pose success "
-              f"{g['pose_success_rate']:.3f}, final error {g['mean_final_position_error_m']:.3f} m "
-              f"(start {g['mean_start_position_error_m']:.3f} m), safety rate {g['safety_rate']:.3f}")
+    for g in result.get("goal_following_runs", [result["goal_following"]] if "goal_following" in result else []):
+        kind = g.get("kind", "pose")
+        rate = g["position_success_rate"] if kind == "position" else g["pose_success_rate"]
+        print(f"goal following ({kind} goals, re-planned every {g['replan_every']} steps): success {rate:.3f}, "
+              f"final error {g['mean_final_position_error_m']:.3f} m (start {g['mean_start_position_error_m']:.3f} m), "
+              f"safety rate {g['safety_rate']:.3f}")

@@ -10,12 +10,15 @@ from omegaconf import OmegaConf
 from safe_skills.evaluation.metrics import unique_cells
 from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
 from safe_skills.skills.skill_sampler import SkillSampler
+from safe_skills.tasks.point_tasks import PointReachTask, PointTaskCfg
 
 
 @torch.no_grad()
 def rollout_positions(env, skills: FrozenSkills, steps_per_skill: int, horizon: int, seed: int,
-                      stochastic: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Reset every world and run ``horizon`` steps of skills from the prior, switched every ``steps_per_skill``.
+                      stochastic: bool = False, goal: torch.Tensor | None = None
+                      ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Reset every world and run ``horizon`` steps of skills from the prior, switched every ``steps_per_skill``;
+    with ``goal`` (N, 2), the skills head for it instead: z = normalise(phi(g) - phi(s)) at every switch.
 
     Returns the positions (H + 1, N, 2), the first unsafe step of each world (``horizon + 1`` if none) and the
     per-constraint first violation steps (N, C).
@@ -23,6 +26,8 @@ def rollout_positions(env, skills: FrozenSkills, steps_per_skill: int, horizon: 
     n, dev = env.num_envs, torch.device(env.device)
     sampler = SkillSampler(n, skills.skill_dim, steps_per_skill, horizon, dev, seed=seed)
     obs = env.reset()
+    if goal is not None:
+        sampler.skills.copy_(skills.goal_skill(obs["position"], goal))
     never = horizon + 1
     first_unsafe = torch.full((n,), never, dtype=torch.long, device=dev)
     names = env.safety.names
@@ -36,8 +41,26 @@ def rollout_positions(env, skills: FrozenSkills, steps_per_skill: int, horizon: 
         first_unsafe = torch.where((extras["unsafe"] > 0) & (first_unsafe == never), t, first_unsafe)
         violated = (extras["constraint_mask"].unsqueeze(-1) & bits) != 0
         constraint_first = torch.where(violated & (constraint_first == never), t, constraint_first)
-        sampler.step(dones)
+        switch = sampler.step(dones)
+        if goal is not None:
+            sampler.skills.copy_(torch.where(switch.unsqueeze(-1), skills.goal_skill(obs["position"], goal),
+                                             sampler.skills))
     return positions, first_unsafe, constraint_first
+
+
+@torch.no_grad()
+def follow_reach_goals(env, skills: FrozenSkills, task_cfg: PointTaskCfg, horizon: int, replan_every: int,
+                       seed: int) -> dict:
+    """Zero-shot goal following on the testbed: goals of the ``reach`` task, z = normalise(phi(g) - phi(s))
+    re-chosen every ``replan_every`` steps for ``horizon`` steps from a reset; success within the task's
+    tolerance at the end, and the share of episodes without an unsafe state."""
+    task = PointReachTask(task_cfg, env.num_envs, env.device, seed=seed)
+    task.resample(env.reset()["position"])
+    positions, first_unsafe, _ = rollout_positions(env, skills, replan_every, horizon, seed, goal=task.goal)
+    error = task.distance(positions[-1])
+    return {"replan_every": replan_every, "horizon": horizon, "tolerance": task_cfg.tolerance,
+            "success_rate": float((error < task_cfg.tolerance).float().mean()),
+            "median_final_error_m": float(error.median()), "safety_rate": float((first_unsafe > horizon).float().mean())}
 
 
 def evaluate_testbed(checkpoint: str | Path, num_envs: int = 1024, num_coverage_skills: int = 64,
@@ -49,7 +72,9 @@ def evaluate_testbed(checkpoint: str | Path, num_envs: int = 1024, num_coverage_
     - ``violation_rates``: per constraint, over the same episodes;
     - ``coverage``: distinct ``cell_size`` squares visited by ``num_coverage_skills`` skills, each run from a
       reset for n steps (LSD/METRA's state coverage); ``episode_coverage``: the same over whole episodes;
-    - ``mean_skill_distance``: mean distance between the start and the end of one skill.
+    - ``mean_skill_distance``: mean distance between the start and the end of one skill;
+    - ``goal_following``: zero-shot goal following on the ``reach`` task's goals for T steps, z re-planned
+      every control step and every n steps (:func:`follow_reach_goals`).
     """
     from safe_skills.commands.common import make_env
 
@@ -68,6 +93,7 @@ def evaluate_testbed(checkpoint: str | Path, num_envs: int = 1024, num_coverage_
     k = min(num_coverage_skills, num_envs)
     per_skill = positions[: n + 1, :k]
     distance = (positions[n] - positions[0]).norm(dim=-1)
+    goals = [follow_reach_goals(env, skills, PointTaskCfg(), T, k, seed + 2) for k in (1, n)]
     return {
         "checkpoint": str(checkpoint), "label": ckpt.label, "iteration": ckpt.payload.get("iter"),
         "num_envs": num_envs, "T": T, "n": n,
@@ -80,4 +106,5 @@ def evaluate_testbed(checkpoint: str | Path, num_envs: int = 1024, num_coverage_
         "coverage_skills": k, "cell_size": cell_size,
         "mean_skill_distance": float(distance.mean()),
         "max_radius": float(positions.norm(dim=-1).max(dim=0).values.mean()),
+        "goal_following": goals,
     }

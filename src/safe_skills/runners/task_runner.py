@@ -11,6 +11,10 @@ class TaskRunner(SASDRunner):
 
     tag = "[hrl]"
 
+    def env_safety_stats(self) -> dict:
+        """The env's safety statistics and the task's episode outcomes (success, final errors, reward per step)."""
+        return {**super().env_safety_stats(), **self.env.outcomes.log()}
+
     def progress_fields(self, stats: dict, short: bool) -> list[Field]:
         """Task reward per step, success and safety rate (and lambda with SafeRL's safety term); in the
         summary lines also every other entry of the algorithm's ``iteration_stats``."""

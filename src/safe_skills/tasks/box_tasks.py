@@ -1,12 +1,13 @@
-"""Downstream tasks on the box scene: a goal per episode, reward = minus the distance to it (paper IV-C).
+"""Downstream tasks on the box scene: a goal per episode, the reward built from the distance to it (paper IV-C).
 
-  orientation  reorient the box to a target yaw: reward -theta(R, R_g), the geodesic angle
-  position     move the box to a target point on the table: reward -||p - p_g||
-  pose         both: reward -(position_weight ||p - p_g|| + rotation_weight theta(R, R_g))
+  orientation  reorient the box to a target yaw: distance theta(R, R_g), the geodesic angle
+  position     move the box to a target point on the table: distance ||p - p_g||
+  pose         both: distance position_weight ||p - p_g|| + rotation_weight theta(R, R_g)
 
 A goal is drawn at every reset of a world: position uniform within +-``position_range`` of the box's start
 in x and y (same height: the box rests on the table), yaw uniform in +-``yaw_range``. An episode succeeds
-when, at its last step, the distance is within the tolerance(s) of the task.
+when, at its last step, the distance is within the tolerance(s) of the task. The scene a box task reads is
+the 12-value box pose (position, row-major rotation matrix), the env's ``box_pose`` group.
 """
 
 from __future__ import annotations
@@ -18,12 +19,13 @@ import torch
 
 from safe_skills.config_utils import ConfigError, require
 from safe_skills.rotations import rotation_angle, yaw_rotation
+from safe_skills.tasks.goal_task import GoalTask, GoalTaskCfg
 
 TASKS = ("orientation", "position", "pose")
 
 
 @dataclass
-class TaskCfg:
+class TaskCfg(GoalTaskCfg):
     """Goal sampling, reward weights and success tolerances of a box task."""
 
     name: str = "orientation"
@@ -43,6 +45,7 @@ class TaskCfg:
     def __post_init__(self) -> None:
         if self.name not in TASKS:
             raise ConfigError(f"task={self.name!r} is not allowed: expected one of {', '.join(TASKS)}")
+        super().__post_init__()
         require(0.0 <= self.position_range <= 0.3, "task.position_range", self.position_range, "metres in [0, 0.3]")
         require(0.0 <= self.yaw_range <= math.pi, "task.yaw_range", self.yaw_range, "radians in [0, pi]")
         require(self.position_tolerance > 0, "task.position_tolerance", self.position_tolerance, "a length > 0")
@@ -51,70 +54,68 @@ class TaskCfg:
                 (self.position_weight, self.rotation_weight), "weights >= 0")
 
 
-class BoxTask:
-    """Per-world goals on the device, their observation, the reward and the success test."""
+class BoxTask(GoalTask):
+    """Box-pose goals: [p_g (3), R_g (9)] per world; the policy sees R_g, p_g or both (and/or the errors)."""
+
+    goal_size = 12
 
     def __init__(self, cfg: TaskCfg, num_envs: int, device: str | torch.device, seed: int = 0) -> None:
-        self.cfg = cfg
-        self.name = cfg.name
-        self.num_envs = num_envs
-        self.device = torch.device(device)
-        self.generator = torch.Generator(device=self.device).manual_seed(int(seed) + 31337)
-        self.goal_position = torch.zeros(num_envs, 3, device=self.device)
-        self.goal_rotation = torch.eye(3, device=self.device).repeat(num_envs, 1, 1)
-        self.goal_dim = {"orientation": 9, "position": 3, "pose": 12}[self.name]
-        self._goal_obs = torch.zeros(num_envs, self.goal_dim, device=self.device)
+        self.absolute_size = {"orientation": 9, "position": 3, "pose": 12}[cfg.name]
+        self.relative_size = self.absolute_size
+        super().__init__(cfg, num_envs, device, seed)
+        self.goal[:, 3:] = torch.eye(3, device=self.device).reshape(9)
 
-    def resample(self, box_pose: torch.Tensor, mask: torch.Tensor | None = None) -> None:
-        """Draw new goals for the worlds in ``mask`` (all when ``None``) around their current box pose."""
+    @property
+    def goal_position(self) -> torch.Tensor:
+        """(N, 3) goal positions (a view of the goals)."""
+        return self.goal[:, :3]
+
+    @property
+    def goal_rotation(self) -> torch.Tensor:
+        """(N, 3, 3) goal rotation matrices (a view of the goals)."""
+        return self.goal[:, 3:].view(self.num_envs, 3, 3)
+
+    def _draw(self, box_pose: torch.Tensor) -> torch.Tensor:
         n = self.num_envs
-        if mask is None:
-            mask = torch.ones(n, dtype=torch.bool, device=self.device)
         offset = (torch.rand(n, 2, generator=self.generator, device=self.device) * 2 - 1) * self.cfg.position_range
         position = box_pose[:, :3].clone()
         position[:, :2] += offset
         yaw = (torch.rand(n, generator=self.generator, device=self.device) * 2 - 1) * self.cfg.yaw_range
-        self.goal_position.copy_(torch.where(mask.unsqueeze(-1), position, self.goal_position))
-        self.goal_rotation.copy_(torch.where(mask.view(n, 1, 1), yaw_rotation(yaw), self.goal_rotation))
-        self._update_obs()
+        return torch.cat([position, yaw_rotation(yaw).reshape(n, 9)], dim=-1)
 
     def set_goals(self, position: torch.Tensor, rotation: torch.Tensor) -> None:
         """Set every world's goal explicitly (tests, scripted evaluations)."""
-        self.goal_position.copy_(position)
-        self.goal_rotation.copy_(rotation)
-        self._update_obs()
+        self.goal.copy_(torch.cat([position, rotation.reshape(self.num_envs, 9)], dim=-1))
 
-    def _update_obs(self) -> None:
-        rot = self.goal_rotation.reshape(self.num_envs, 9)
-        if self.name == "orientation":
-            self._goal_obs.copy_(rot)
-        elif self.name == "position":
-            self._goal_obs.copy_(self.goal_position)
-        else:
-            self._goal_obs.copy_(torch.cat([self.goal_position, rot], dim=-1))
+    def _absolute(self) -> torch.Tensor:
+        return {"orientation": self.goal[:, 3:], "position": self.goal[:, :3], "pose": self.goal}[self.name]
 
-    @property
-    def goal_obs(self) -> torch.Tensor:
-        """What the task policy sees of the goal: R_g (9), p_g (3) or both (12)."""
-        return self._goal_obs
+    def _relative(self, box_pose: torch.Tensor) -> torch.Tensor:
+        """p_g - p and R_g R^T (the rotation still to do, in the world frame), as the task needs them."""
+        n = self.num_envs
+        dp = self.goal[:, :3] - box_pose[:, :3]
+        dr = (self.goal_rotation @ box_pose[:, 3:].reshape(n, 3, 3).transpose(-1, -2)).reshape(n, 9)
+        return {"orientation": dr, "position": dp, "pose": torch.cat([dp, dr], dim=-1)}[self.name]
 
-    def errors(self, box_pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Position error (m) and geodesic rotation error (rad) of 12-value box poses."""
-        position_error = (box_pose[:, :3] - self.goal_position).norm(dim=-1)
+    def errors(self, box_pose: torch.Tensor) -> dict[str, torch.Tensor]:
+        """``position_error`` (m) and geodesic ``rotation_error`` (rad) of 12-value box poses."""
+        position_error = (box_pose[:, :3] - self.goal[:, :3]).norm(dim=-1)
         rotation_error = rotation_angle(box_pose[:, 3:].reshape(-1, 3, 3), self.goal_rotation)
-        return position_error, rotation_error
+        return {"position_error": position_error, "rotation_error": rotation_error}
 
-    def reward(self, box_pose: torch.Tensor) -> torch.Tensor:
-        """Minus the task's distance to the goal."""
-        d, theta = self.errors(box_pose)
+    def distance(self, box_pose: torch.Tensor) -> torch.Tensor:
+        """theta, ||p - p_g|| or their weighted sum."""
+        e = self.errors(box_pose)
+        d, theta = e["position_error"], e["rotation_error"]
         if self.name == "orientation":
-            return -theta
+            return theta
         if self.name == "position":
-            return -d
-        return -(self.cfg.position_weight * d + self.cfg.rotation_weight * theta)
+            return d
+        return self.cfg.position_weight * d + self.cfg.rotation_weight * theta
 
     def success(self, box_pose: torch.Tensor) -> torch.Tensor:
         """Bool per world: within the task's tolerance(s)."""
-        d, theta = self.errors(box_pose)
-        pos_ok, rot_ok = d < self.cfg.position_tolerance, theta < self.cfg.rotation_tolerance
+        e = self.errors(box_pose)
+        pos_ok = e["position_error"] < self.cfg.position_tolerance
+        rot_ok = e["rotation_error"] < self.cfg.rotation_tolerance
         return {"orientation": rot_ok, "position": pos_ok, "pose": pos_ok & rot_ok}[self.name]

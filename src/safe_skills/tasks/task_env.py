@@ -1,13 +1,15 @@
-"""VecEnv wrappers that turn the box scene into a downstream task, flat or over frozen skills.
+"""VecEnv wrappers that turn a scene into a downstream task, flat or over frozen skills.
 
 ``TaskConditionedEnv``   one control step per action, policy input [state, goal] (the SafeRL baseline).
 ``HierarchicalSkillEnv`` one action = a skill z held for n control steps of the frozen pi(a|s,z); the task
                          policy omega(z|s,g) sees [state, goal] and gets the sum of the n task rewards.
 
-Both draw a fresh goal whenever a world resets and log, on the device, next to the env's safety statistics
-(``extras["log"]``): per finished episode the success rate, final errors and mean reward per control step
-(NaN until an episode has finished), and every step ``Task/step_reward``, the mean task reward per control
-step of that step (for HRL, of the skill just executed).
+A task reads the scene through the env's discovery group (the box pose, the point's position). Both wrappers
+draw a fresh goal whenever a world resets and log, on the device, next to the env's safety statistics
+(``extras["log"]``): per finished episode the success rate, the final errors and the mean of the paper's reward
+per control step, minus the distance to the goal (NaN until an episode has finished); and every step
+``Task/step_reward``, minus the mean distance after that step (for HRL, the mean over the skill just run).
+These are the paper's measure whatever ``task.reward`` trains on.
 """
 
 from __future__ import annotations
@@ -17,80 +19,109 @@ from tensordict import TensorDict
 
 from safe_skills.envs.wrapper import ConditionedEnv, VecEnvWrapper
 from safe_skills.skills.skill_policy import FrozenSkills
-from safe_skills.tasks.box_tasks import BoxTask
+from safe_skills.tasks.goal_task import GoalTask
 
 
 class _EpisodeOutcomes:
     """The outcome of each world's last finished episode, kept on the device (no host sync)."""
 
-    def __init__(self, num_envs: int, device: torch.device) -> None:
-        self.success = torch.zeros(num_envs, device=device)
-        self.position_error = torch.zeros(num_envs, device=device)
-        self.rotation_error = torch.zeros(num_envs, device=device)
-        self.finished = torch.zeros(num_envs, device=device)
-        self.reward_sum = torch.zeros(num_envs, device=device)
-        self.steps = torch.zeros(num_envs, device=device)
-        self.mean_reward = torch.zeros(num_envs, device=device)
+    def __init__(self, num_envs: int, device: torch.device, error_names: tuple[str, ...]) -> None:
+        zeros = lambda: torch.zeros(num_envs, device=device)  # noqa: E731
+        self.success, self.finished, self.mean_reward = zeros(), zeros(), zeros()
+        self.errors = {name: zeros() for name in error_names}
+        self.reward_sum, self.steps = zeros(), zeros()
 
-    def accumulate(self, reward: torch.Tensor, mask: torch.Tensor | None = None) -> None:
+    def accumulate(self, distance: torch.Tensor, mask: torch.Tensor | None = None) -> None:
+        """Add one control step's paper reward, -distance (only where ``mask``)."""
         if mask is None:
-            self.reward_sum += reward
+            self.reward_sum -= distance
             self.steps += 1
         else:
-            self.reward_sum += torch.where(mask, reward, torch.zeros_like(reward))
+            self.reward_sum -= torch.where(mask, distance, torch.zeros_like(distance))
             self.steps += mask.float()
 
-    def end(self, done: torch.Tensor, task: BoxTask, final_box_pose: torch.Tensor) -> None:
-        d, theta = task.errors(final_box_pose)
-        ok = task.success(final_box_pose).float()
-        self.success = torch.where(done, ok, self.success)
-        self.position_error = torch.where(done, d, self.position_error)
-        self.rotation_error = torch.where(done, theta, self.rotation_error)
+    def end(self, done: torch.Tensor, task: GoalTask, final_scene: torch.Tensor) -> None:
+        """Record the episodes that end in ``done`` with their final scene."""
+        for name, value in task.errors(final_scene).items():
+            self.errors[name] = torch.where(done, value, self.errors[name])
+        self.success = torch.where(done, task.success(final_scene).float(), self.success)
         self.mean_reward = torch.where(done, self.reward_sum / self.steps.clamp_min(1), self.mean_reward)
         self.finished = torch.where(done, torch.ones_like(self.finished), self.finished)
         self.reward_sum.masked_fill_(done, 0.0)
         self.steps.masked_fill_(done, 0.0)
 
     def log(self) -> dict[str, torch.Tensor]:
+        """Means over the worlds' last finished episodes (NaN until one has finished)."""
         count = self.finished.sum()
-        mean = lambda x: (x * self.finished).sum() / count  # noqa: E731  (NaN until an episode finished)
-        return {"Task/success_rate": mean(self.success), "Task/final_position_error": mean(self.position_error),
-                "Task/final_rotation_error": mean(self.rotation_error),
-                "Task/mean_reward_per_step": mean(self.mean_reward)}
+        mean = lambda x: (x * self.finished).sum() / count  # noqa: E731
+        out = {"Task/success_rate": mean(self.success), "Task/mean_reward_per_step": mean(self.mean_reward)}
+        out.update({f"Task/final_{name}": mean(value) for name, value in self.errors.items()})
+        return out
+
+
+class _TaskState:
+    """A task on a wrapped env: its goals, each world's distance to its goal, and the episode outcomes."""
+
+    def __init__(self, env, task: GoalTask) -> None:
+        self.task = task
+        self.group = env.unwrapped.discovery_group
+        scene = env.get_observations()[self.group]
+        names = tuple(task.errors(scene).keys())
+        self.outcomes = _EpisodeOutcomes(env.num_envs, torch.device(env.device), names)
+        task.resample(scene)
+        self.distance = task.distance(scene)
+        """d(s_t, g) of every world's current state: the ``progress`` reward's starting point."""
+
+    def redraw(self, scene: torch.Tensor, mask: torch.Tensor | None) -> None:
+        """New goals where ``mask`` (all when ``None``), and the distance from ``scene`` to them."""
+        self.task.resample(scene, mask)
+        d = self.task.distance(scene)
+        self.distance = d if mask is None else torch.where(mask, d, self.distance)
+
+    def after_step(self, next_scene: torch.Tensor, done: torch.Tensor, scene: torch.Tensor,
+                   live: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Score one control step: (training reward, distance after it). ``next_scene`` is s_{t+1} before any
+        reset, ``scene`` the observation after it; episodes ending in ``done`` are recorded and redrawn. Only
+        ``live`` worlds (all when ``None``) count for the outcomes."""
+        d_after = self.task.distance(next_scene)
+        reward = self.task.reward(self.distance, d_after)
+        self.outcomes.accumulate(d_after, live)
+        ended = done if live is None else done & live
+        self.outcomes.end(ended, self.task, next_scene)
+        self.distance = d_after
+        self.redraw(scene, done)  # every reset world starts its next episode with a new goal
+        return reward, d_after
 
 
 class TaskConditionedEnv(ConditionedEnv):
-    """The box scene with a task: reward = minus the distance to the episode's goal, each control step.
+    """The scene with a task: each control step's reward comes from the distance to the episode's goal.
 
-    Observation groups as :class:`~safe_skills.envs.wrapper.ConditionedEnv` makes them, with the goal as the
-    condition: ``skill`` is the goal, the vector the policy is conditioned on, which is what SASD's safety
-    critic update needs for a'. A reset draws new goals for the worlds reset.
+    Observation groups as :class:`~safe_skills.envs.wrapper.ConditionedEnv` makes them, with the goal's
+    observation as the condition: ``skill`` is the goal view, the vector the policy is conditioned on, which
+    is what SASD's safety critic update needs for a'. A reset draws new goals for the worlds reset.
     """
 
-    def __init__(self, env, task: BoxTask, reward_scale: float = 1.0) -> None:
+    def __init__(self, env, task: GoalTask, reward_scale: float = 1.0) -> None:
         super().__init__(env)
         self.task = task
         self.reward_scale = float(reward_scale)
-        self.outcomes = _EpisodeOutcomes(self.num_envs, torch.device(self.device))
-        self.task.resample(env.get_observations()["box_pose"])
+        self._state = _TaskState(env, task)
+        self.outcomes = self._state.outcomes
         self._obs = self._compose(env.get_observations())
 
-    def _condition(self) -> torch.Tensor:
-        return self.task.goal_obs
+    def _condition(self, env_obs: TensorDict) -> torch.Tensor:
+        return self.task.observe(env_obs[self._state.group])
 
     def _on_reset(self, env_obs: TensorDict, mask: torch.Tensor | None) -> None:
-        self.task.resample(env_obs["box_pose"], mask)
+        self._state.redraw(env_obs[self._state.group], mask)
 
     def step(self, actions: torch.Tensor):
-        """One control step; the reward is -distance(s_{t+1}, g) before any reset."""
+        """One control step; the reward is built from d(s_{t+1}, g) before any reset."""
         env_obs, _, dones, extras = self.env.step(actions)
         self._with_next_discovery(extras)
-        done = dones.to(torch.bool)
-        reward = self.task.reward(extras["next_box_pose"])
-        self.outcomes.accumulate(reward)
-        self.outcomes.end(done, self.task, extras["next_box_pose"])
-        self.task.resample(env_obs["box_pose"], done)
-        extras["log"] = {**extras.get("log", {}), **self.outcomes.log(), "Task/step_reward": reward.mean()}
+        group = self._state.group
+        reward, distance = self._state.after_step(extras[f"next_{group}"], dones.to(torch.bool), env_obs[group])
+        extras["log"] = {**extras.get("log", {}), **self.outcomes.log(), "Task/step_reward": -distance.mean()}
         self._obs = self._compose(env_obs)
         return self._obs, reward * self.reward_scale, dones, extras
 
@@ -104,7 +135,7 @@ class HierarchicalSkillEnv(VecEnvWrapper):
     T a multiple of n only a fault ends an episode between skill boundaries).
     """
 
-    def __init__(self, env, skills: FrozenSkills, task: BoxTask, steps_per_skill: int,
+    def __init__(self, env, skills: FrozenSkills, task: GoalTask, steps_per_skill: int,
                  reward_scale: float = 1.0, stochastic_skills: bool = False) -> None:
         if steps_per_skill < 1 or steps_per_skill > env.max_episode_length:
             raise ValueError(f"steps_per_skill={steps_per_skill} must be in [1, T={env.max_episode_length}]")
@@ -116,8 +147,8 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         self.stochastic_skills = stochastic_skills
         dev = torch.device(self.device)
         self._episode_length = torch.zeros(self.num_envs, dtype=torch.long, device=dev)
-        self.outcomes = _EpisodeOutcomes(self.num_envs, dev)
-        self.task.resample(env.get_observations()["box_pose"])
+        self._state = _TaskState(env, task)
+        self.outcomes = self._state.outcomes
         self._obs = self._compose(env.get_observations())
 
     @property
@@ -130,13 +161,13 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         self._episode_length = value
 
     def _compose(self, env_obs: TensorDict) -> TensorDict:
-        """Only ``policy`` = [state, goal]."""
-        state = env_obs["policy"]
-        return TensorDict({"policy": torch.cat([state, self.task.goal_obs], dim=-1)},
+        """Only ``policy`` = [state, goal view]."""
+        goal = self.task.observe(env_obs[self._state.group])
+        return TensorDict({"policy": torch.cat([env_obs["policy"], goal], dim=-1)},
                           batch_size=[self.num_envs], device=self.device)
 
     def _on_reset(self, env_obs: TensorDict, mask: torch.Tensor | None) -> None:
-        self.task.resample(env_obs["box_pose"], mask)
+        self._state.redraw(env_obs[self._state.group], mask)
         if mask is None:
             self.episode_length_buf.zero_()
         else:
@@ -147,26 +178,26 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         z = actions / actions.norm(dim=-1, keepdim=True).clamp_min(1e-8)
         dev = torch.device(self.device)
         total = torch.zeros(self.num_envs, device=dev)
+        distance_sum = torch.zeros(self.num_envs, device=dev)
         ended = torch.zeros(self.num_envs, dtype=torch.bool, device=dev)
         timed_out = torch.zeros(self.num_envs, dtype=torch.bool, device=dev)
         env_obs = self.env.get_observations()
+        group = self._state.group
         extras: dict = {}
         for _ in range(self.steps_per_skill):
             low_action = self.skills.act(env_obs["policy"], z, stochastic=self.stochastic_skills)
             env_obs, _, dones, extras = self.env.step(low_action)
             done = dones.to(torch.bool)
-            reward = self.task.reward(extras["next_box_pose"])
             live = ~ended
+            reward, distance = self._state.after_step(extras[f"next_{group}"], done, env_obs[group], live)
             total += reward * live
-            self.outcomes.accumulate(reward, live)
-            first_end = done & live
-            self.outcomes.end(first_end, self.task, extras["next_box_pose"])
-            timed_out |= first_end & extras["time_outs"].to(torch.bool)
+            distance_sum += distance
+            timed_out |= done & live & extras["time_outs"].to(torch.bool)
             ended |= done
-            self.task.resample(env_obs["box_pose"], first_end)
         self.episode_length_buf += 1
         self.episode_length_buf.masked_fill_(ended, 0)
         self._obs = self._compose(env_obs)
-        log = {**extras.get("log", {}), **self.outcomes.log(), "Task/step_reward": total.mean() / self.steps_per_skill}
+        log = {**extras.get("log", {}), **self.outcomes.log(),
+               "Task/step_reward": -distance_sum.mean() / self.steps_per_skill}
         out_extras = {"time_outs": timed_out, "log": log}
         return self._obs, total * self.reward_scale, ended, out_extras

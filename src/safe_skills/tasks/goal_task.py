@@ -1,0 +1,124 @@
+"""What every downstream task is made of: per-world goals, their observation, a distance, a reward, success.
+
+A task reads the scene through the env's discovery observation (the box pose on AMBIDEX, the position on the
+point-mass testbed: what the skills were made to change). Its settings shared by all tasks:
+
+- ``episode_length``: the task's horizon T in control steps (``null``: the env's), i.e. how many skills of n
+  steps fit one episode (T / n);
+- ``steps_per_skill``: n, the control steps HRL holds each chosen skill (``null``: the skills' n_train);
+- ``reward``: ``distance`` (the paper's: minus the distance to the goal after every control step) or
+  ``progress`` (how much closer the step came: d(s_t, g) - d(s_{t+1}, g); summed over a skill it is the
+  distance the skill gained; the same optimum, a denser signal);
+- ``goal_observation``: what the task policy sees of the goal: ``absolute`` (the goal itself, the paper's
+  omega(z|s,g)), ``relative`` (the error from the current state to the goal) or ``both``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from safe_skills.config_utils import require
+
+REWARDS = ("distance", "progress")
+GOAL_OBSERVATIONS = ("absolute", "relative", "both")
+
+
+@dataclass
+class GoalTaskCfg:
+    """Settings every task has (see the module docstring)."""
+
+    name: str = ""
+    episode_length: int | None = None
+    """Horizon T of the task's episodes in control steps (``None``: the env's ``episode_length``)."""
+    steps_per_skill: int | None = None
+    """HRL: control steps each chosen skill is held (``None``: the skills' n_train)."""
+    reward: str = "distance"
+    """``distance``: -d(s_{t+1}, g) per control step (paper IV-C); ``progress``: d(s_t, g) - d(s_{t+1}, g)."""
+    goal_observation: str = "absolute"
+    """``absolute``: the goal; ``relative``: the error from the state to the goal; ``both``: the two."""
+
+    def __post_init__(self) -> None:
+        require(self.episode_length is None or 1 <= self.episode_length <= 100000, "task.episode_length",
+                self.episode_length, "an integer in [1, 100000] or null (the env's)")
+        require(self.steps_per_skill is None or self.steps_per_skill >= 1, "task.steps_per_skill",
+                self.steps_per_skill, "an integer >= 1 or null (the skills' n_train)")
+        require(self.reward in REWARDS, "task.reward", self.reward, " or ".join(REWARDS))
+        require(self.goal_observation in GOAL_OBSERVATIONS, "task.goal_observation", self.goal_observation,
+                ", ".join(GOAL_OBSERVATIONS))
+
+
+class GoalTask:
+    """Per-world goals on the device and everything a task wrapper asks of them; no host synchronisation.
+
+    Subclasses set ``goal_size`` (values stored per goal), ``absolute_size`` and ``relative_size`` (the sizes of
+    the two views of it the policy can get) and implement :meth:`_draw`, :meth:`_absolute`, :meth:`_relative`,
+    :meth:`errors`, :meth:`distance` and :meth:`success`. ``scene`` is always the env's discovery observation,
+    shape (N, D).
+    """
+
+    name: str
+    goal_size: int
+    absolute_size: int
+    relative_size: int
+
+    def __init__(self, cfg: GoalTaskCfg, num_envs: int, device: str | torch.device, seed: int = 0) -> None:
+        self.cfg = cfg
+        self.name = cfg.name
+        self.num_envs = num_envs
+        self.device = torch.device(device)
+        self.generator = torch.Generator(device=self.device).manual_seed(int(seed) + 31337)
+        self.goal = torch.zeros(num_envs, self.goal_size, device=self.device)
+        self.goal_dim = {"absolute": self.absolute_size, "relative": self.relative_size,
+                         "both": self.absolute_size + self.relative_size}[cfg.goal_observation]
+        """Size of :meth:`observe`'s output: the goal's part of the task policy's input."""
+
+    # what a subclass defines -------------------------------------------------------------------------------
+    def _draw(self, scene: torch.Tensor) -> torch.Tensor:
+        """New goals (N, goal_size) for every world, around the scenes ``scene``."""
+        raise NotImplementedError
+
+    def _absolute(self) -> torch.Tensor:
+        """The goal as the policy sees it (N, absolute_size)."""
+        return self.goal
+
+    def _relative(self, scene: torch.Tensor) -> torch.Tensor:
+        """The error from ``scene`` to the goal (N, relative_size)."""
+        raise NotImplementedError
+
+    def errors(self, scene: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Named errors to the goal, each (N,) (e.g. ``position_error`` in m, ``rotation_error`` in rad)."""
+        raise NotImplementedError
+
+    def distance(self, scene: torch.Tensor) -> torch.Tensor:
+        """The task's distance to the goal (N,), >= 0 and 0 at the goal; the reward is built from it."""
+        raise NotImplementedError
+
+    def success(self, scene: torch.Tensor) -> torch.Tensor:
+        """Bool per world: within the task's tolerance(s)."""
+        raise NotImplementedError
+
+    # shared ------------------------------------------------------------------------------------------------
+    def resample(self, scene: torch.Tensor, mask: torch.Tensor | None = None) -> None:
+        """Draw new goals for the worlds in ``mask`` (all when ``None``) around their current scene."""
+        new = self._draw(scene)
+        if mask is None:
+            self.goal.copy_(new)
+        else:
+            self.goal.copy_(torch.where(mask.unsqueeze(-1), new, self.goal))
+
+    def observe(self, scene: torch.Tensor) -> torch.Tensor:
+        """What the task policy sees of the goal from ``scene`` (N, goal_dim), per ``goal_observation``."""
+        mode = self.cfg.goal_observation
+        if mode == "absolute":
+            return self._absolute().clone()
+        if mode == "relative":
+            return self._relative(scene)
+        return torch.cat([self._absolute(), self._relative(scene)], dim=-1)
+
+    def reward(self, distance_before: torch.Tensor, distance_after: torch.Tensor) -> torch.Tensor:
+        """The training reward of one control step from the distances before and after it (``task.reward``)."""
+        if self.cfg.reward == "progress":
+            return distance_before - distance_after
+        return -distance_after

@@ -1,0 +1,143 @@
+#!/usr/bin/env bash
+# The paper's Fig. 7 on one GPU, spread over as few device calls as it can and resumable in a later session:
+# skills (SASD epsilon 0.05 and SD), then the downstream runs of a plan (HRL on each repertoire, SafeRL), all
+# detached so that they outlive the call that started them; every call ends by collecting what exists into OUT.
+#
+#   bash tools/gpu_fig7.sh skills OUT CALL_SECONDS SKILL_ITERATIONS [NUM_ENVS=4096] [SEED=0]
+#       warm Warp's kernel cache with a 2-step rollout, then train SASD (eps 0.05) and SD side by side for
+#       SKILL_ITERATIONS iterations each; wait until the call's CALL_SECONDS are nearly up; collect
+#   bash tools/gpu_fig7.sh hrl OUT CALL_SECONDS PLAN [RESUME_DIR]
+#       wait for the skills (if they are still training here), write their slim checkpoints, then launch every
+#       run of PLAN (tools/fig7_plans/*.txt) that has not finished: resumed from this machine's latest.pt, else
+#       from RESUME_DIR/<name>.pt (brought back by an earlier session), else fresh; wait; collect
+#   bash tools/gpu_fig7.sh more OUT CALL_SECONDS          # the runs go on; collected at the end of the call
+#   bash tools/gpu_fig7.sh eval OUT CALL_SECONDS          # zero-shot goal following of both repertoires; collect
+#
+# Skills come from this machine's skill runs, else from SKILLS_SASD / SKILLS_SD (slim checkpoints, e.g. those a
+# session committed under results/checkpoints/). A plan line is `NAME TASK METHOD SEED ENV_STEPS [OVERRIDES...]`,
+# METHOD one of sasd, sd (HRL on that repertoire) or saferl. Every run uses NUM_WORLDS (default 4096) worlds.
+#
+# What comes back (at most 8 files, 16 MiB each): session.log, logs.tgz (nvidia-smi, versions, every log, the
+# eval), runs.tgz (TensorBoard events and configs of every run), skills.tgz (the slim skill checkpoints and
+# their runs' events), hrl_ckpts.tgz (each downstream run's latest.pt, optimiser states included, so that a
+# later session resumes exactly; split into .aa/.ab when over 15 MB).
+set -uo pipefail
+phase=${1:?skills|hrl|more|eval}; out=${2:?OUT}; call_seconds=${3:?CALL_SECONDS}
+here="$(cd "$(dirname "$0")/.." && pwd)"
+work=${FIG7_WORK:-/tmp/fig7}; skills=$work/skills; runs=$work/runs
+t0=$(date +%s); deadline=$(( t0 + call_seconds ))
+mkdir -p "$out" "$skills" "$runs" "$work/logs"
+export PYTHONUNBUFFERED=1
+num_worlds=${NUM_WORLDS:-4096}; device=${DEVICE:-cuda}  # DEVICE=cpu NUM_WORLDS=16: a dry run here
+log() { echo "[gpu_fig7] $(( $(date +%s) - t0 )) s: $*" | tee -a "$out/session.log"; }
+left() { echo $(( deadline - $(date +%s) )); }
+running() { for f in "$@"; do [ -f "$f" ] && kill -0 "$(cat "$f")" 2>/dev/null && return 0; done; return 1; }
+skill_pids() { ls "$skills"/*.pid 2>/dev/null; }
+run_pids() { ls "$runs"/*.pid 2>/dev/null; }
+
+detach() {  # detach LOG PIDFILE command...: outlives the call; SIGINT at the machine's end of life saves it
+  local logf=$1 pidf=$2; shift 2
+  setsid nohup timeout -s INT 1700 "$@" >> "$logf" 2>&1 < /dev/null &
+  echo $! > "$pidf"
+}
+
+slim_skills() {  # the final checkpoint of each finished skill run, without what HRL does not need
+  for name in sasd sd; do
+    local ck=$skills/$name/checkpoints/latest.pt
+    [ -f "$ck" ] && python3 "$here/tools/slim_checkpoint.py" "$ck" "$skills/$name.pt" --keep skills 2>> "$out/session.log"
+  done
+}
+
+collect() {
+  slim_skills
+  tar czf "$out/skills.tgz" -C "$skills" --exclude=checkpoints --exclude='*.pid' . 2>/dev/null
+  tar czf "$out/runs.tgz" -C "$runs" --exclude=checkpoints --exclude='*.pid' . 2>/dev/null
+  (cd "$runs" && ls -d */checkpoints/latest.pt 2>/dev/null | while read -r ck; do
+     name=${ck%%/*}; mkdir -p "$work/ckpts"; cp -L "$ck" "$work/ckpts/$name.pt"; done)
+  rm -f "$out"/hrl_ckpts.tgz*
+  if [ -d "$work/ckpts" ]; then
+    tar czf "$work/hrl_ckpts.tgz" -C "$work/ckpts" .
+    if [ "$(stat -c %s "$work/hrl_ckpts.tgz")" -gt $(( 15 * 1024 * 1024 )) ]; then
+      split -b 15M "$work/hrl_ckpts.tgz" "$out/hrl_ckpts.tgz."
+    else
+      cp "$work/hrl_ckpts.tgz" "$out/"
+    fi
+  fi
+  cp "$skills"/*.log "$runs"/*.log "$work/logs/" 2>/dev/null
+  tar czf "$out/logs.tgz" -C "$work/logs" . 2>/dev/null
+  for f in "$skills"/*.log "$runs"/*.log; do
+    [ -f "$f" ] && log "$(basename "$f" .log): $(grep -E '^\[(train|hrl)\] (iteration|done)' "$f" | tail -n 1 | cut -c 1-220)"
+  done
+}
+
+wait_for() {  # wait_for MARGIN_SECONDS PIDFILES...: until they exit or the call is nearly over
+  local margin=$1; shift
+  while running "$@" && [ "$(left)" -gt "$margin" ]; do sleep 5; done
+}
+
+skills_for() {  # the slim checkpoint of a repertoire: this machine's, else SKILLS_SASD / SKILLS_SD
+  local name=$1 var="SKILLS_${1^^}"
+  if [ -f "$skills/$name.pt" ]; then echo "$skills/$name.pt"; else echo "${!var:-}"; fi
+}
+
+case "$phase" in
+  skills)
+    iterations=${4:?SKILL_ITERATIONS}; n=${5:-4096}; seed=${6:-0}
+    nvidia-smi > "$work/logs/nvidia-smi.txt" 2>&1
+    python3 -c "import torch; from importlib.metadata import version as v; print({p: v(p) for p in \
+('torch', 'warp-lang', 'newton', 'mujoco-warp', 'rsl-rl-lib')}, torch.cuda.get_device_name(0))" > "$work/logs/versions.txt" 2>&1
+    log "versions: $(tail -n 1 "$work/logs/versions.txt")"
+    log "warming Warp's kernel cache (one 2-step rollout)"
+    python3 -m safe_skills rollout env.num_envs=64 rollout.steps=2 device="$device" hydra.run.dir="$work/warm" \
+      > "$work/logs/warm.log" 2>&1; log "warm exit $?"
+    for name in sasd sd; do
+      exp=$([ $name = sasd ] && echo sasd_eps005 || echo sd)
+      detach "$skills/$name.log" "$skills/$name.pid" python3 -m safe_skills train +experiment=$exp env.num_envs="$n" \
+        device="$device" seed="$seed" train.max_iterations="$iterations" train.save_interval=25 hydra.run.dir="$skills/$name"
+      log "skills $name started: $exp, $n worlds, $iterations iterations, seed $seed"
+    done
+    wait_for 40 $(skill_pids)
+    collect ;;
+  hrl)
+    plan=${4:?PLAN}; resume_dir=${5:-}
+    [ -f "$plan" ] || { log "no plan file $plan"; exit 2; }
+    if running $(skill_pids); then log "waiting for the skills to finish"; wait_for 120 $(skill_pids); fi
+    slim_skills
+    launched=0
+    while read -r name task method seed steps extra; do
+      [[ -z "$name" || "$name" == \#* ]] && continue
+      dir=$runs/$name
+      if grep -q '^\[hrl\] done' "$runs/$name.log" 2>/dev/null; then continue; fi
+      running "$runs/$name.pid" && continue
+      args=(task="$task" seed="$seed" env.num_envs="$num_worlds" device="$device" train.max_env_steps="$steps"
+            train.save_interval=10 hydra.run.dir="$dir")
+      case "$method" in
+        sasd|sd) sk=$(skills_for "$method"); [ -f "$sk" ] || { log "$name: no $method skills"; continue; }
+                 args+=(skills="$sk") ;;
+        saferl) args+=(algo=saferl) ;;
+        *) log "$name: unknown method $method"; continue ;;
+      esac
+      if [ -f "$dir/checkpoints/latest.pt" ]; then args+=(resume="$dir/checkpoints/latest.pt")
+      elif [ -n "$resume_dir" ] && [ -f "$resume_dir/$name.pt" ]; then args+=(resume="$resume_dir/$name.pt")
+      fi
+      # shellcheck disable=SC2086
+      detach "$runs/$name.log" "$runs/$name.pid" python3 -m safe_skills hrl "${args[@]}" $extra
+      launched=$(( launched + 1 ))
+      log "$name started: $task, $method, seed $seed, $steps env steps $extra"
+    done < "$plan"
+    log "$launched runs started"
+    wait_for 40 $(run_pids)
+    collect ;;
+  more)
+    wait_for 40 $(skill_pids) $(run_pids)
+    collect ;;
+  eval)
+    sasd=$(skills_for sasd); sd=$(skills_for sd)
+    timeout $(( $(left) - 40 )) python3 -m safe_skills eval "checkpoints=[$sasd,$sd]" device="$device" \
+      "eval.steps_per_skill=[25]" eval.render.enabled=false "eval.goal.replan_every=[1,5,25]" \
+      hydra.run.dir="$work/logs/eval" > "$work/logs/eval.log" 2>&1
+    log "eval exit $?: $(grep 'goal following' "$work/logs/eval.log" | tr '\n' ';' | cut -c 1-600)"
+    collect ;;
+  *) echo "unknown phase $phase (skills, hrl, more or eval)" >&2; exit 2 ;;
+esac
+log "done"
