@@ -13,7 +13,7 @@ from safe_skills.rotations import yaw_rotation
 from safe_skills.tasks.box_tasks import BoxTask, TaskCfg
 from cli_runner import run_cli
 
-SHORT = ["env.num_envs=4", "env.decimation=2", "env.episode_length=30", "device=cpu"]
+SHORT = ["env.num_envs=4", "env.decimation=2", "task.episode_length=30", "device=cpu"]
 
 
 def _pose(position: torch.Tensor, rotation: torch.Tensor) -> torch.Tensor:

@@ -124,7 +124,7 @@ def test_eval_of_a_run_writes_into_the_run_by_default(sweep):
 
 
 def test_hrl_env_step_budget_is_never_overshot(tmp_path):
-    common = ["hrl", "task=position", "algo=saferl", "device=cpu", "env.num_envs=2", "env.episode_length=30",
+    common = ["hrl", "task=position", "algo=saferl", "device=cpu", "env.num_envs=2", "task.episode_length=30",
               "algo.num_steps_per_env=8"]  # 16 env steps per iteration
     out = tmp_path / "run"
     proc = run_cli(*common, "train.max_env_steps=40", f"hydra.run.dir={out}", cwd=tmp_path)

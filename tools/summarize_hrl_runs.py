@@ -82,13 +82,16 @@ def summarize(runs: dict[str, dict[str, np.ndarray]]) -> tuple[list[dict], float
 
 
 def group_rows(rows: list[dict]) -> list[dict]:
-    """Rows of ``METHOD#SEED`` labels averaged per method (``*_spread``: max - min across its seeds)."""
+    """Rows of ``METHOD#SEED`` labels averaged per method with two seeds or more (``*_spread``: max - min across
+    its seeds)."""
     groups: dict[str, list[dict]] = {}
     for row in rows:
         if "#" in row["run"]:
             groups.setdefault(row["run"].split("#", 1)[0], []).append(row)
     out = []
     for method, members in groups.items():
+        if len(members) < 2:
+            continue
         merged = {"run": f"{method} (mean of {len(members)} seeds)", "seeds": len(members)}
         for key in members[0]:
             if key == "run":

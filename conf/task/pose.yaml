@@ -6,7 +6,7 @@ position_tolerance: 0.05      # m
 rotation_tolerance: 0.35      # rad
 position_weight: 5.0          # per m: 0.2 m of error weighs as much as 1 rad
 rotation_weight: 1.0          # per rad
-episode_length: null          # horizon T in control steps (null: env.episode_length); T / n skills fit an episode
-steps_per_skill: null         # HRL: n, control steps a chosen skill is held (null: the skills' n_train)
+episode_length: 250           # horizon T in control steps (10 s; null: env.episode_length, 75): T / n skills fit an episode
+steps_per_skill: 10           # HRL: n, control steps a chosen skill is held (0.4 s; null: the skills' n_train)
 reward: distance              # distance: -d(s', g) per control step (the paper's); progress: d(s, g) - d(s', g)
 goal_observation: absolute    # absolute: the goal (the paper's omega(z|s,g)); relative: goal minus state; both
