@@ -13,7 +13,8 @@ from safe_skills.rotations import yaw_rotation
 from safe_skills.tasks.box_tasks import BoxTask, TaskCfg
 from cli_runner import run_cli
 
-SHORT = ["env.num_envs=4", "env.decimation=2", "task.episode_length=30", "device=cpu"]
+TRAIN_SHORT = ["env.num_envs=4", "env.decimation=2", "env.episode_length=30", "device=cpu"]
+SHORT = [*TRAIN_SHORT[:2], "task.episode_length=30", "device=cpu"]  # a task's horizon is task.episode_length
 
 
 def _pose(position: torch.Tensor, rotation: torch.Tensor) -> torch.Tensor:
@@ -233,7 +234,7 @@ def test_hrl_bad_input(skill_checkpoint, tmp_path):
     assert proc.returncode == 2 and "safe-skills/hrl-1" in proc.stderr
     # resuming HRL on skills of another skill dimension is refused by the fingerprint
     other = tmp_path / "other"
-    proc = run_cli("train", *SHORT, "skill.dim=5", "skill.steps_per_skill=10", "train.num_steps_per_env=8",
+    proc = run_cli("train", *TRAIN_SHORT, "skill.dim=5", "skill.steps_per_skill=10", "train.num_steps_per_env=8",
                    "train.max_iterations=1", f"hydra.run.dir={other}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
     hrl_run = tmp_path / "e"
@@ -262,3 +263,33 @@ def _check_events(run_dir: Path, tags: tuple[str, ...]) -> None:
     found = set(events.Tags()["scalars"])
     for tag in tags:
         assert any(t == tag or t.endswith("/" + tag) for t in found), (tag, sorted(found))
+
+
+def test_hrl_on_the_testbed_with_a_slim_skills_checkpoint(tmp_path):
+    """`safe-skills hrl env=pointmass task=reach` on a point-mass repertoire reduced by tools/slim_checkpoint.py
+    to what HRL needs (policy and phi): the horizon and skill count are announced, the task's errors logged."""
+    import subprocess
+    import sys
+
+    skills = tmp_path / "skills"
+    proc = run_cli("train", "env=pointmass", "+experiment=sasd_eps005", "env.num_envs=32", "device=cpu",
+                   "train.max_iterations=1", f"hydra.run.dir={skills}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    slim = tmp_path / "slim.pt"
+    tool = Path(__file__).resolve().parents[1] / "tools" / "slim_checkpoint.py"
+    done = subprocess.run([sys.executable, str(tool), str(skills / "checkpoints" / "latest.pt"), str(slim)],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    payload = torch.load(slim, weights_only=True)
+    assert "actor_state_dict" in payload and not any("optimizer" in k for k in payload)
+    assert "critic_state_dict" not in payload
+    out = tmp_path / "hrl"
+    proc = run_cli("hrl", "env=pointmass", "task=reach", f"skills={slim}", "env.num_envs=32", "device=cpu",
+                   "train.max_iterations=3", "algo.num_steps_per_env=4", f"hydra.run.dir={out}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "episodes of T = 90 control steps (env.episode_length) = 9 skills of n = 10" in proc.stdout
+    _check_events(out, ("Task/success_rate", "Task/final_position_error", "Safety/safety_rate"))
+    errors = _event_values(out, "Task/final_position_error")
+    assert all(0.0 <= e <= 2.0 for e in errors if math.isfinite(e)) and any(math.isfinite(e) for e in errors)
+    proc = run_cli("hrl", "env=pointmass", "task=orientation", f"skills={slim}", "device=cpu", cwd=tmp_path)
+    assert proc.returncode == 2 and "task=orientation is not allowed with env=pointmass" in proc.stderr

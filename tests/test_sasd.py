@@ -9,7 +9,7 @@ from tensordict import TensorDict
 from safe_skills.algorithms.lagrange import LagrangeMultiplier
 from safe_skills.algorithms.safety_actor_term import SafetyActorTerm
 from safe_skills.algorithms.safety_returns import cost_advantages, safety_lambda_returns
-from safe_skills.config_utils import ConfigError
+from safe_skills.config_utils import ConfigError, from_mapping
 from safe_skills.algorithms.settings import SASDSettings
 from safe_skills.models import SafetyCritic, SkillDiscriminator
 from safe_skills.models.discriminator import LSDDiscriminator
@@ -28,6 +28,29 @@ def test_phi_is_1_lipschitz():
         ratio = (disc(a) - disc(b)).norm(dim=-1) / (a - b).norm(dim=-1)
     assert ratio.max() <= 1.0 + 1e-2
     assert ratio.max() > 0.0  # not constant
+
+
+def test_input_scale_sets_the_metric_phi_is_lipschitz_in():
+    """phi of a scaled discriminator is phi of the scaled input: 1-Lipschitz in the metric ||scale * (s - s')||,
+    so 0.1 m of box position scaled by 10 may move phi as far as 1 rad-sized change of the rotation entries."""
+    torch.manual_seed(0)
+    scale = [10.0, 10.0, 10.0] + [1.0] * 9
+    scaled, plain = LSDDiscriminator(12, 3, [64, 64], input_scale=scale), LSDDiscriminator(12, 3, [64, 64])
+    plain.load_state_dict({k: v for k, v in scaled.state_dict().items() if k != "input_scale"}, strict=False)
+    x = torch.randn(512, 12)
+    for _ in range(30):
+        scaled(x), plain(x * torch.tensor(scale))
+    scaled.eval(), plain.eval()
+    with torch.no_grad():
+        assert torch.allclose(scaled(x), plain(x * torch.tensor(scale)), atol=1e-5)
+        a, b = torch.randn(2000, 12), torch.randn(2000, 12)
+        ratio = (scaled(a) - scaled(b)).norm(dim=-1) / ((a - b) * torch.tensor(scale)).norm(dim=-1)
+    assert ratio.max() <= 1.0 + 1e-2
+    assert "input_scale" in scaled.state_dict() and scaled.state_dict()["input_scale"][0] == 10.0
+    with pytest.raises(ValueError, match="input_scale has 2 values"):
+        LSDDiscriminator(12, 3, input_scale=[1.0, 2.0])
+    with pytest.raises(ConfigError, match="algo.discriminator.input_scale"):
+        from_mapping(SASDSettings, {"discriminator": {"input_scale": [1.0, 0.0]}}, "algo")
 
 
 def test_reward_matches_hand_computation():

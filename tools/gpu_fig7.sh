@@ -12,7 +12,11 @@
 #       from RESUME_DIR/<name>.pt (brought back by an earlier session), else fresh; wait; collect
 #   bash tools/gpu_fig7.sh more OUT CALL_SECONDS          # the runs go on; collected at the end of the call
 #   bash tools/gpu_fig7.sh eval OUT CALL_SECONDS          # zero-shot goal following of both repertoires; collect
+#   bash tools/gpu_fig7.sh restore-cache WARP_CACHE_TGZ   # before the first run on a fresh machine: the Warp kernel
+#       cache an earlier call brought back (warp_cache.tgz), so that mujoco-warp is not compiled again (242 s on
+#       the H100 of 2026-12-16). Carry it in a call of its own (with the bundle's half it exceeds one transfer)
 #
+# SKILL_OVERRIDES adds Hydra overrides to both skill runs (e.g. "algo.discriminator.input_scale=[10,10,10,1,1,1,1,1,1,1,1,1]").
 # Skills come from this machine's skill runs, else from SKILLS_SASD / SKILLS_SD (slim checkpoints, e.g. those a
 # session committed under results/checkpoints/). A plan line is `NAME TASK METHOD SEED ENV_STEPS [OVERRIDES...]`,
 # METHOD one of sasd, sd (HRL on that repertoire) or saferl. Every run uses NUM_WORLDS (default 4096) worlds.
@@ -20,9 +24,13 @@
 # What comes back (at most 8 files, 16 MiB each): session.log, logs.tgz (nvidia-smi, versions, every log, the
 # eval), runs.tgz (TensorBoard events and configs of every run), skills.tgz (the slim skill checkpoints and
 # their runs' events), hrl_ckpts.tgz (each downstream run's latest.pt, optimiser states included, so that a
-# later session resumes exactly; split into .aa/.ab when over 15 MB).
+# later session resumes exactly; split into .aa/.ab when over 15 MB), warp_cache.tgz (once, if under 15 MB).
 set -uo pipefail
-phase=${1:?skills|hrl|more|eval}; out=${2:?OUT}; call_seconds=${3:?CALL_SECONDS}
+if [ "${1:-}" = restore-cache ]; then
+  mkdir -p ~/.cache && tar xzf "${2:?WARP_CACHE_TGZ}" -C ~/.cache && du -sm ~/.cache/warp && exit 0
+  exit 1
+fi
+phase=${1:?skills|hrl|more|eval|restore-cache}; out=${2:?OUT}; call_seconds=${3:?CALL_SECONDS}
 here="$(cd "$(dirname "$0")/.." && pwd)"
 work=${FIG7_WORK:-/tmp/fig7}; skills=$work/skills; runs=$work/runs
 t0=$(date +%s); deadline=$(( t0 + call_seconds ))
@@ -63,6 +71,11 @@ collect() {
       cp "$work/hrl_ckpts.tgz" "$out/"
     fi
   fi
+  if [ ! -f "$work/warp_cache_sent" ] && [ -d ~/.cache/warp ]; then
+    tar czf "$out/warp_cache.tgz" -C ~/.cache warp 2>/dev/null
+    if [ "$(stat -c %s "$out/warp_cache.tgz")" -gt $(( 15 * 1024 * 1024 )) ]; then rm -f "$out/warp_cache.tgz"
+    else touch "$work/warp_cache_sent"; fi
+  fi
   cp "$skills"/*.log "$runs"/*.log "$work/logs/" 2>/dev/null
   tar czf "$out/logs.tgz" -C "$work/logs" . 2>/dev/null
   for f in "$skills"/*.log "$runs"/*.log; do
@@ -93,8 +106,9 @@ case "$phase" in
     for name in sasd sd; do
       exp=$([ $name = sasd ] && echo sasd_eps005 || echo sd)
       detach "$skills/$name.log" "$skills/$name.pid" python3 -m safe_skills train +experiment=$exp env.num_envs="$n" \
-        device="$device" seed="$seed" train.max_iterations="$iterations" train.save_interval=25 hydra.run.dir="$skills/$name"
-      log "skills $name started: $exp, $n worlds, $iterations iterations, seed $seed"
+        device="$device" seed="$seed" train.max_iterations="$iterations" train.save_interval=25 hydra.run.dir="$skills/$name" \
+        ${SKILL_OVERRIDES:-}
+      log "skills $name started: $exp, $n worlds, $iterations iterations, seed $seed ${SKILL_OVERRIDES:-}"
     done
     wait_for 40 $(skill_pids)
     collect ;;

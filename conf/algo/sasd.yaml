@@ -21,6 +21,7 @@ ppo:
 discriminator:          # phi on the 12-value box pose, 4 x 256
   hidden_dims: [256, 256, 256, 256]
   objective: lsd        # lsd (the paper's: spectrally normalised, 1-Lipschitz phi) or metra (METRA's dual constraint)
+  input_scale: 1.0      # multiplies phi's input, one value or one per input ([x, y, z, R00..R22] on AMBIDEX): LSD's metric
   learning_rate: 0.0001
   num_epochs: 2
   num_mini_batches: 4

@@ -7,6 +7,8 @@ is allowed. ``tests/test_settings.py`` checks that the YAML files hold exactly t
 
 from __future__ import annotations
 
+import math
+
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -25,6 +27,10 @@ class DiscriminatorSettings:
     spectral normalisation) or ``metra`` (METRA's dual constraint ||phi(s') - phi(s)|| <= 1)."""
     hidden_dims: list[int] = field(default_factory=lambda: [256, 256, 256, 256])
     """phi's hidden layers (paper IV-D: 4 x 256)."""
+    input_scale: float | list[float] = 1.0
+    """Multiplies phi's input (one value, or one per input: on AMBIDEX the box's x, y, z in m, then its rotation
+    matrix): the metric in which LSD measures how far a skill travels. 1: the paper's, in which 10 cm of box
+    position weighs as little as 0.07 rad of yaw."""
     learning_rate: float = 1e-4
     num_epochs: int = 2
     """Passes over each rollout per update."""
@@ -35,6 +41,9 @@ class DiscriminatorSettings:
 
         require(self.objective in OBJECTIVES, "algo.discriminator.objective", self.objective,
                 f"one of {', '.join(OBJECTIVES)}")
+        scale = self.input_scale if isinstance(self.input_scale, list) else [self.input_scale]
+        require(len(scale) > 0 and all(math.isfinite(v) and v > 0 for v in scale), "algo.discriminator.input_scale",
+                self.input_scale, "a number > 0 or a list of them, one per discovery input")
         _check_optimisation("algo.discriminator", self.learning_rate, self.num_epochs, self.num_mini_batches)
 
 

@@ -11,6 +11,7 @@ import torch
 
 from safe_skills.algorithms.distributed import Ranks, mini_batches
 from safe_skills.algorithms.settings import DiscriminatorSettings
+from safe_skills.config_utils import ConfigError
 from safe_skills.models.discriminator import build_discriminator
 
 
@@ -22,7 +23,12 @@ class SkillDiscovery:
         self.settings = settings
         self.device = device
         self.ranks = ranks
-        self.discriminator = build_discriminator(settings.objective, input_dim, skill_dim, settings.hidden_dims).to(device)
+        scale = settings.input_scale
+        if isinstance(scale, list) and len(scale) not in (1, input_dim):
+            raise ConfigError(f"algo.discriminator.input_scale={scale} is not allowed: expected one number or "
+                              f"{input_dim}, one per value of the discovery input")
+        self.discriminator = build_discriminator(settings.objective, input_dim, skill_dim, settings.hidden_dims,
+                                                 scale).to(device)
         self.optimizer = torch.optim.Adam(self.discriminator.parameters(), lr=settings.learning_rate)
 
     def update(self, state: torch.Tensor, next_state: torch.Tensor, skill: torch.Tensor) -> float:

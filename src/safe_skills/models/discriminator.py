@@ -23,11 +23,23 @@ def mlp(in_dim: int, hidden: list[int], out_dim: int, activation: type[nn.Module
 
 
 class SkillDiscriminator(nn.Module):
-    """phi(s) on the discriminator's input (the AMBIDEX box pose, the testbed's position) and Eqs. 6 and 8 on it."""
+    """phi(s) on the discriminator's input (the AMBIDEX box pose, the testbed's position) and Eqs. 6 and 8 on it.
 
-    def __init__(self, input_dim: int, skill_dim: int, hidden_dims: list[int] | tuple[int, ...] = (256,) * 4) -> None:
+    ``input_scale`` (one value, or one per input) multiplies the input before the encoder: it sets the metric in
+    which a 1-Lipschitz phi measures travel, e.g. how many radians of the box's rotation a metre of its
+    position is worth. It is a buffer, saved with the weights.
+    """
+
+    def __init__(self, input_dim: int, skill_dim: int, hidden_dims: list[int] | tuple[int, ...] = (256,) * 4,
+                 input_scale: float | list[float] | tuple[float, ...] = 1.0) -> None:
         super().__init__()
         self.input_dim, self.skill_dim = input_dim, skill_dim
+        scale = torch.as_tensor(input_scale, dtype=torch.float32).flatten()
+        if scale.numel() == 1:
+            scale = scale.expand(input_dim)
+        if scale.numel() != input_dim:
+            raise ValueError(f"input_scale has {scale.numel()} values; the discriminator's input has {input_dim}")
+        self.register_buffer("input_scale", scale.clone())
         self.phi = nn.Sequential(*self.encoder_layers(mlp(input_dim, list(hidden_dims), skill_dim)))
 
     def encoder_layers(self, layers: list[nn.Module]) -> list[nn.Module]:
@@ -35,8 +47,8 @@ class SkillDiscriminator(nn.Module):
         return layers
 
     def forward(self, state: torch.Tensor) -> torch.Tensor:
-        """phi(s)."""
-        return self.phi(state)
+        """phi(s) of the scaled input."""
+        return self.phi(state * self.input_scale)
 
     def reward(self, state: torch.Tensor, next_state: torch.Tensor, skill: torch.Tensor) -> torch.Tensor:
         """r(s, s', z) = log q(z|s, s') + const = (phi(s') - phi(s))^T z (Eq. 8 with the LSD discriminator), (...,)."""
@@ -61,8 +73,8 @@ class METRADiscriminator(SkillDiscriminator):
     multiplier (its log is ``log_dual``), which maximises objective + dual * min(slack, 1 - ||dphi||^2)."""
 
     def __init__(self, input_dim: int, skill_dim: int, hidden_dims: list[int] | tuple[int, ...] = (256,) * 4,
-                 slack: float = 1e-3) -> None:
-        super().__init__(input_dim, skill_dim, hidden_dims)
+                 input_scale: float | list[float] | tuple[float, ...] = 1.0, slack: float = 1e-3) -> None:
+        super().__init__(input_dim, skill_dim, hidden_dims, input_scale)
         self.slack = slack
         self.log_dual = nn.Parameter(torch.zeros(()))
 
@@ -80,9 +92,10 @@ OBJECTIVES: dict[str, type[SkillDiscriminator]] = {"lsd": LSDDiscriminator, "met
 """Skill-discovery objectives by name (``algo.discriminator.objective``)."""
 
 
-def build_discriminator(objective: str, input_dim: int, skill_dim: int,
-                        hidden_dims: list[int] | tuple[int, ...]) -> SkillDiscriminator:
-    """The discriminator of ``objective`` (a key of :data:`OBJECTIVES`), for training and for frozen skills alike."""
+def build_discriminator(objective: str, input_dim: int, skill_dim: int, hidden_dims: list[int] | tuple[int, ...],
+                        input_scale: float | list[float] | tuple[float, ...] = 1.0) -> SkillDiscriminator:
+    """The discriminator of ``objective`` (a key of :data:`OBJECTIVES`), for training and for frozen skills alike
+    (a frozen one gets its ``input_scale`` from the checkpoint's weights)."""
     if objective not in OBJECTIVES:
         raise ValueError(f"unknown skill-discovery objective {objective!r}; known: {', '.join(OBJECTIVES)}")
-    return OBJECTIVES[objective](input_dim, skill_dim, hidden_dims)
+    return OBJECTIVES[objective](input_dim, skill_dim, hidden_dims, input_scale)

@@ -59,6 +59,8 @@ def _upgrade(payload: dict) -> None:
         if fp["discriminator_objective"] == "lsd":
             payload["discriminator_state_dict"].pop("log_dual", None)
     fp.setdefault("discovery_dim", 12)  # before the point-mass testbed: the AMBIDEX box pose
+    # before algo.discriminator.input_scale: the input was not scaled
+    payload["discriminator_state_dict"].setdefault("input_scale", torch.ones(int(fp["discovery_dim"])))
 
 
 def read_skill_checkpoint(path: str | Path) -> SkillCheckpoint:
