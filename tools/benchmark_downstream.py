@@ -7,7 +7,7 @@ HRL on SD's skills, and flat SafeRL; it measures zero-shot goal following of eac
 table (tools/summarize_hrl_runs.py) and the curves (tools/plot_training_curves.py). Every run is a
 `safe-skills` command of its own, ``--workers`` at a time with one thread each.
 
-    python tools/benchmark_downstream.py                               # ~15 min on 2 cores, seed 0
+    python tools/benchmark_downstream.py                               # seed 0; about half an hour on 2 cores
     python tools/benchmark_downstream.py --seeds 0 1 --out-dir runs/downstream
     python tools/benchmark_downstream.py --skills SASD=a.pt --skills SD=b.pt --env-steps 4608000
     python tools/benchmark_downstream.py --hrl-override task.steps_per_skill=5   # a set-up choice to compare
