@@ -31,6 +31,10 @@ eval:
     yaw_range: 3.141592653589793  # goal yaw uniform within +-this (rad)
     position_tolerance: 0.05 # success: final box position within this of the goal (m)
     rotation_tolerance: 0.35 # pose success also needs the final rotation within this of the goal (rad)
+  calibration:         # the safety critic's predicted failure probability against the measured one (docs/eval.md)
+    enabled: true
+    actions: [sampled, mean]  # sampled: the training policy, on which the critic is trained; mean: the skills as deployed
+    extra_steps: null  # steps run after T_train so that later failures count (null: up to the longest horizon)
   render:
     enabled: true
     num_skills: 3     # worlds shown side by side in skills.gif

@@ -85,11 +85,38 @@ def test_eval_writes_eval_json_and_plots(skill_checkpoint, tmp_path):
     goal = result["goal_following"]
     assert 0.0 <= goal["pose_success_rate"] <= goal["position_success_rate"] <= 1.0
     assert goal["mean_start_position_error_m"] > 0.0
+    calibration = result["calibration"]
+    assert [c["stochastic"] for c in calibration] == [True, False]
+    for c in calibration:
+        assert c["extra_steps"] == 60 and c["t_train"] == 30  # up to the longest horizon, 3 T_train
+        assert sum(b["count"] for b in c["bins"]) == c["num_states"] > 0
+        assert 0.0 <= c["mean_predicted"] <= 1.0 and 0.0 <= c["mean_measured"] <= 1.0
+        assert c["episode_failure_rate_at_t_train"] <= c["episode_failure_rate_at_horizon"]
+        assert 0.0 <= c["expected_calibration_error"] <= 1.0
     for name in ("safety_vs_n.png", "safety_vs_horizon.png", "constraint_time_course.png", "box_trajectories.png",
-                 "skills.gif"):
+                 "calibration.png", "skills.gif"):
         assert (out / name).stat().st_size > 1000, name
         assert name in result["files"]
     assert "safety@T_train" in proc.stdout
+
+
+def test_measured_failure_returns_of_hand_made_worlds():
+    from safe_skills.evaluation.calibration import measured_returns, reliability_bins
+
+    gamma = 0.9
+    # world 0 is unsafe after 3 steps; world 1 never; world 2 after 7 (past T_train = 5, inside the horizon 8);
+    # world 3 after 9 (past the horizon: not seen)
+    first_unsafe = torch.tensor([3, 9, 7, 9])
+    measured, safe = measured_returns(first_unsafe, t_train=5, horizon=8, gamma=gamma)
+    assert safe[:, 0].tolist() == [True, True, True, False, False]  # s_3 is the unsafe state itself
+    assert torch.allclose(measured[:3, 0], torch.tensor([gamma ** 3, gamma ** 2, gamma]))
+    assert measured[:, 1].eq(0).all() and measured[:, 3].eq(0).all() and safe[:, 1].all()
+    assert torch.allclose(measured[:, 2], torch.tensor([gamma ** (7 - t) for t in range(5)]))
+    predicted = torch.tensor([0.0, 0.004, 0.5, 0.9])
+    bins = reliability_bins(predicted, torch.tensor([0.0, 0.0, 1.0, 1.0]))
+    assert sum(b["count"] for b in bins) == 4
+    assert bins[0]["count"] == 2 and math.isclose(bins[0]["mean_predicted"], 0.002, rel_tol=1e-6) and bins[0]["mean_measured"] == 0.0
+    assert [b["count"] for b in bins if b["low"] >= 0.5] == [1, 1]
 
 
 def test_eval_compares_several_checkpoints(skill_checkpoint, tmp_path):

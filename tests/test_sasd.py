@@ -316,3 +316,39 @@ def test_beta_policy_starts_at_mean_zero_with_the_chosen_std_and_stays_bounded()
     with pytest.raises(ValueError, match="policy.init_std"):
         MLPModel(obs, {"actor": ["policy"]}, "actor", 2, hidden_dims=[8], distribution_cfg={
             "class_name": "safe_skills.models.distributions:BetaPolicyDistribution", "init_std": 1.5})
+
+
+@pytest.mark.parametrize("constraint_on", ["sampled", "mean"])
+def test_dual_step_reads_the_chosen_actions_and_entropy_bonus_follows_lambda(tmp_path, constraint_on):
+    """lagrange.constraint_on picks the actions E[Q_safe] is taken over; normalize_entropy divides PPO's entropy
+    bonus by 1 + lambda after each dual step (testbed physics, a real update)."""
+    from hydra import compose, initialize_config_dir
+
+    from safe_skills.commands.train import build_runner
+    from safe_skills.paths import config_dir
+
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=["env=pointmass", "+experiment=sasd_eps005", "env.num_envs=16", "device=cpu",
+                                          "train.num_steps_per_env=8", f"algo.lagrange.constraint_on={constraint_on}",
+                                          "algo.lagrange.normalize_entropy=true", "algo.lagrange.init=3.0"])
+    runner = build_runner(cfg, tmp_path / "run")
+    alg = runner.alg
+    base = alg.entropy_coef
+    obs = runner.env.get_observations()
+    with torch.inference_mode():
+        for _ in range(8):
+            actions = alg.act(obs)
+            obs, rewards, dones, extras = runner.env.step(actions)
+            alg.process_env_step(obs, rewards, dones, extras)
+        alg.compute_returns(obs)
+    s = alg.storage
+    with torch.no_grad():
+        state = s.observations["state"]
+        on_samples = alg.safety.critic(state, s.actions).mean().item()
+        on_means = alg.safety.critic(state, alg.actor(s.observations)).mean().item()
+    assert on_samples != on_means  # the two choices are different numbers
+    assert alg.safety.mean_q(s, alg.actor) == pytest.approx(on_samples if constraint_on == "sampled" else on_means)
+    alg.update()
+    lam = alg.iteration_stats["SASD/lambda"]
+    assert lam > 0
+    assert alg.entropy_coef == pytest.approx(base / (1.0 + lam))

@@ -5,7 +5,9 @@ For each experiment (default ``sasd_eps005`` and ``sd``) it trains ``env=pointma
 PPO iterations on the CPU (or ``--device``), then judges the final checkpoint with
 ``safe_skills.evaluation.testbed.evaluate_testbed`` and prints one table: safety rate of composed skills
 (mean actions and sampled actions), per-constraint violation rates, coverage (distinct 0.1 m cells of K skills
-from a reset), mean distance per skill, and lambda / Q_safe at the end of training.
+from a reset), mean distance per skill, lambda / Q_safe at the end of training, whether the dual settles over the
+last 20 % of the iterations (lambda's relative change, E[Q_safe] / epsilon) and the critic's calibration (its
+E[Q_safe] against the measured discounted failure return, sampled actions).
 
     python tools/benchmark_testbed.py                                   # SASD eps 0.05 vs SD, seed 0
     python tools/benchmark_testbed.py --runs sasd_eps001 sasd_eps005 sasd_eps020 sd --seeds 0 1
@@ -54,23 +56,49 @@ def train_and_judge(experiment: str, seed: int, iterations: int, device: str, ov
         "lambda_max": max(h.get("SASD/lambda", 0.0) for h in runner.history),
         "mean_q_safe_end": runner.history[-1].get("SASD/mean_q_safe"),
         "discovery_reward_last10pct": mean("SASD/discovery_reward"),
+        **dual_settling(runner.history, float(cfg.algo.epsilon)),
         "history": runner.history,
     })
     return result
 
 
+def dual_settling(history: list[dict], epsilon: float, tail: float = 0.2) -> dict:
+    """Does the dual settle (issue 20's test)? Over the last ``tail`` of the iterations: lambda's relative change
+    (|lambda_end - lambda_start| / lambda_start), E[Q_safe] over epsilon, and the discovery reward's change from the
+    first to the second half of that tail (>= 0: it does not fall)."""
+    k = max(2, int(round(len(history) * tail)))
+    part = history[-k:]
+    lam = [h.get("SASD/lambda", 0.0) for h in part]
+    q = [h.get("SASD/mean_q_safe", float("nan")) for h in part]
+    reward = [h.get("SASD/discovery_reward", float("nan")) for h in part]
+    half = len(part) // 2
+    mean = lambda xs: sum(xs) / max(len(xs), 1)  # noqa: E731
+    return {
+        "lambda_change_last20pct": abs(lam[-1] - lam[0]) / lam[0] if lam[0] > 0 else (0.0 if lam[-1] == 0 else float("inf")),
+        "q_over_epsilon_last20pct": mean(q) / epsilon,
+        "discovery_reward_trend_last20pct": mean(reward[half:]) - mean(reward[:half]),
+    }
+
+
 def print_table(rows: list[dict]) -> None:
     """The benchmark's Markdown table (one row per experiment and seed)."""
     print("\n| run | seed | env steps | safety (mean a) | safety (sampled a) | region / speed violations | "
-          "coverage | episode coverage | m per skill | train safety (last 10 %) | lambda end (max) | Q_safe end |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "coverage | episode coverage | m per skill | train safety (last 10 %) | lambda end (max) | Q_safe end | "
+          "lambda change, last 20 % | E[Q] / eps, last 20 % | critic E[Q] / measured (sampled a) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         v = r["violation_rates"]
         print(f"| {r['label']} | {r['seed']} | {r['env_steps']:,} | {r['safety_rate']:.3f} | "
               f"{r['safety_rate_stochastic']:.3f} | {v.get('region', float('nan')):.2f} / "
               f"{v.get('speed', float('nan')):.2f} | {r['coverage']} | {r['episode_coverage']} | "
               f"{r['mean_skill_distance']:.2f} | {r['train_safety_rate_last10pct']:.3f} | "
-              f"{r['lambda_end']:.2f} ({r['lambda_max']:.2f}) | {r['mean_q_safe_end']:.3f} |")
+              f"{r['lambda_end']:.2f} ({r['lambda_max']:.2f}) | {r['mean_q_safe_end']:.3f} | "
+              f"{r['lambda_change_last20pct']:.2f} | {r['q_over_epsilon_last20pct']:.2f} | {_calibration(r)} |")
+
+
+def _calibration(row: dict) -> str:
+    sampled = [c for c in row.get("calibration", []) if c["stochastic"]]
+    return f"{sampled[0]['mean_predicted']:.3f} / {sampled[0]['mean_measured']:.3f}" if sampled else "-"
 
 
 def main() -> None:

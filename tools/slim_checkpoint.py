@@ -4,8 +4,9 @@
     python tools/slim_checkpoint.py IN.pt OUT.pt --keep skills      # what `hrl` and `eval` need of a repertoire
     python tools/slim_checkpoint.py IN.pt OUT.pt --keep resume      # everything but the optimiser states
 
-``skills`` keeps the skill policy and the discriminator (phi) with their normalisers, the run config, the model
-settings and the fingerprint (about 1 MB at the default sizes, from 28 MB): `safe-skills hrl skills=OUT.pt` and
+``skills`` keeps the skill policy and the discriminator (phi) with their normalisers, the safety critic (for the
+eval's calibration), the run config, the model settings and the fingerprint (about 5 MB at the default sizes, from
+28 MB): `safe-skills hrl skills=OUT.pt` and
 `safe-skills eval checkpoint=OUT.pt` read it; `resume=` does not. ``resume`` keeps every network and lambda
 but drops the optimiser states (a resume from it restarts Adam's moments). Reads with ``weights_only=True``.
 """
@@ -18,7 +19,8 @@ from pathlib import Path
 
 import torch
 
-SKILL_KEYS = ("actor_state_dict", "discriminator_state_dict", "run_config", "model_cfg", "fingerprint", "iter", "infos")
+SKILL_KEYS = ("actor_state_dict", "discriminator_state_dict", "run_config", "model_cfg", "fingerprint", "iter", "infos",
+              "safety_critic_state_dict")  # the critic: for `safe-skills eval`'s calibration (not for hrl)
 
 
 def slim(payload: dict, keep: str) -> dict:

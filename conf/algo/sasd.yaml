@@ -42,6 +42,8 @@ lagrange:
   normalize: true       # divide the actor's objective by 1 + lambda: lambda weighs safety against discovery, never scales both
   max_value: 100.0      # cap on lambda
   pid: false            # true: PID Lagrangian (Stooke et al. 2020) with kp, ki, kd
+  constraint_on: sampled  # E[Q_safe] of the dual step over: sampled (the rollout's actions) or mean (the policy's mean action)
+  normalize_entropy: false  # with normalize: PPO's entropy bonus divided by 1 + lambda too
   kp: 0.5
   ki: 0.05
   kd: 0.0

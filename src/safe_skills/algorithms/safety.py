@@ -33,6 +33,7 @@ class SafetyAddOn:
         self.ranks = ranks
         self.enabled = settings.safety_enabled
         self.normalize = lag.normalize
+        self.constraint_on = lag.constraint_on
         self.critic = SafetyCritic(state_dim, action_dim, sc.hidden_dims).to(device)
         self.optimizer = torch.optim.Adam(self.critic.net.parameters(), lr=sc.learning_rate)
         self.multiplier = LagrangeMultiplier(settings.epsilon, init=lag.init, lr=lag.lr, enabled=self.enabled,
@@ -73,9 +74,12 @@ class SafetyAddOn:
         return total / max(count, 1)
 
     @torch.no_grad()
-    def mean_q(self, storage) -> float:
-        """E[Q_safe(s, a)] over the rollout's own states and actions (the current policy's), averaged over ranks."""
-        return self.ranks.mean(self.critic(storage.observations["state"], storage.actions).mean().item())
+    def mean_q(self, storage, actor: torch.nn.Module) -> float:
+        """E[Q_safe(s, a)] over the rollout's states, averaged over ranks: with its own actions (the current
+        policy's samples, ``lagrange.constraint_on=sampled``) or the policy's mean actions (``mean``)."""
+        state = storage.observations["state"]
+        actions = storage.actions if self.constraint_on == "sampled" else actor(storage.observations)
+        return self.ranks.mean(self.critic(state, actions).mean().item())
 
     def dual_step(self, mean_q: float) -> float:
         """Algorithm 1, line 14: lambda <- max(0, lambda + lr (E[Q_safe] - epsilon)) (or the PID Lagrangian)."""

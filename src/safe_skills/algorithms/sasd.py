@@ -49,6 +49,7 @@ class SASD(PPO):
         self.ranks = Ranks(self.gpu_world_size, self.grad_reduce_bucket_mb, self.device)
         self.discovery = (SkillDiscovery(self.settings.discriminator, discovery_dim, skill_dim, self.device, self.ranks)
                           if self.settings.skill_discovery else None)
+        self.base_entropy_coef = self.entropy_coef
         self.safety = SafetyAddOn(self.settings, state_dim, storage.actions.shape[-1], self.device, self.ranks)
         self.symmetry = self.safety.actor_term  # rsl-rl-lib's auxiliary-loss slot, inside PPO's mini-batch loop
         self.extras = TransitionExtras(storage.num_transitions_per_env, storage.num_envs, state_dim, discovery_dim,
@@ -94,9 +95,12 @@ class SASD(PPO):
         self._phase("rewards_and_returns")
         losses["safety_critic"] = self.safety.update_critic(s, x, self.actor)  # line 12
         self._phase("safety_critic")
-        mean_q = self.safety.mean_q(s)
+        mean_q = self.safety.mean_q(s, self.actor)
         lam = self.safety.dual_step(mean_q)  # line 14
         cost_stats = self.safety.apply_actor_term(s, x, self.actor, lam)  # Eq. 10
+        lag = self.settings.lagrange
+        if lag.normalize and lag.normalize_entropy:  # the bonus is part of the actor's objective divided by 1 + lambda
+            self.entropy_coef = self.base_entropy_coef / (1.0 + lam)
         with self.safety.frozen():
             ppo_losses = super().update()  # line 13 (clears the storage)
         self._phase("ppo_with_safety_term")

@@ -16,6 +16,7 @@ from typing import Any
 from safe_skills.config_utils import from_mapping, require
 
 ACTOR_TERMS = ("advantage", "q", "logit")
+CONSTRAINT_ON = ("sampled", "mean")
 
 
 @dataclass
@@ -93,6 +94,12 @@ class LagrangeSettings:
     """Cap on lambda."""
     pid: bool = False
     """A PID Lagrangian (Stooke et al. 2020) with ``kp``, ``ki``, ``kd`` instead of the dual step."""
+    constraint_on: str = "sampled"
+    """What E[Q_safe] of the dual step is taken over: ``sampled`` (the rollout's own actions, the training policy)
+    or ``mean`` (Q_safe(s, mean of pi(.|s, z)), the action the skills are deployed with)."""
+    normalize_entropy: bool = False
+    """With ``normalize``: divide PPO's entropy bonus by 1 + lambda too, so that a large lambda does not leave the
+    bonus in charge of the policy's noise (and of the failures the noise causes)."""
     kp: float = 0.5
     ki: float = 0.05
     kd: float = 0.0
@@ -101,6 +108,8 @@ class LagrangeSettings:
         require(self.init >= 0.0, "algo.lagrange.init", self.init, "a value >= 0")
         require(self.lr > 0.0, "algo.lagrange.lr", self.lr, "a value > 0")
         require(self.max_value > 0.0, "algo.lagrange.max_value", self.max_value, "a value > 0")
+        require(self.constraint_on in CONSTRAINT_ON, "algo.lagrange.constraint_on", self.constraint_on,
+                f"one of {', '.join(CONSTRAINT_ON)}")
         for name in ("kp", "ki", "kd"):
             require(getattr(self, name) >= 0.0, f"algo.lagrange.{name}", getattr(self, name), "a gain >= 0")
 

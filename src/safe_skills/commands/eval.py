@@ -117,6 +117,13 @@ def _evaluate_testbed(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, out: 
                               device=device)
     result["testbed"] = True
     (out / "eval.json").write_text(json.dumps(result, indent=1))
+    if result["calibration"]:
+        from safe_skills.evaluation import plots
+        from safe_skills.evaluation.calibration import calibration_line
+
+        for c in result["calibration"]:
+            print(calibration_line(c, result["label"]), flush=True)
+        plots.plot_calibration({result["label"]: result["calibration"]}, out / "calibration.png")
     print(f"[eval] {result['label']} on the point-mass testbed: safety rate {result['safety_rate']:.3f} (mean actions), "
           f"{result['safety_rate_stochastic']:.3f} (sampled); coverage {result['coverage']} cells of "
           f"{result['cell_size']} m over {result['coverage_skills']} skills; {result['mean_skill_distance']:.2f} m per "
@@ -143,6 +150,12 @@ def _validate(cfg: DictConfig) -> None:
     horizon = e.goal.get("horizon")
     require(horizon is None or (isinstance(horizon, int) and horizon >= 1), "eval.goal.horizon", horizon,
             "an integer >= 1 or null")
+    actions = list(e.calibration.actions)
+    require(len(actions) > 0 and all(a in ("sampled", "mean") for a in actions), "eval.calibration.actions", actions,
+            "a non-empty list of sampled and/or mean")
+    extra = e.calibration.extra_steps
+    require(extra is None or (isinstance(extra, int) and extra >= 0), "eval.calibration.extra_steps", extra,
+            "an integer >= 0 or null")
     require(e.render.num_skills >= 1 and e.render.stride >= 1, "eval.render", OmegaConf.to_container(e.render),
             "num_skills >= 1 and stride >= 1")
 
@@ -162,6 +175,7 @@ def _build_env(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, horizon: int
 def evaluate_checkpoint(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, out: Path) -> dict:
     """All measurements of one AMBIDEX checkpoint (``evaluation.repertoire``); writes ``out/eval.json`` and the
     PNG/GIF files."""
+    from safe_skills.evaluation.calibration import load_safety_critic
     from safe_skills.evaluation.repertoire import evaluate_repertoire
     from safe_skills.evaluation.tables import print_eval_table
     from safe_skills.skills.skill_policy import FrozenSkills
@@ -181,8 +195,10 @@ def evaluate_checkpoint(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, out
         "checkpoint": str(ckpt.path), "label": ckpt.label, "iteration": ckpt.payload.get("iter"),
         "device": device, "num_envs": env.num_envs, "T_train": t_train, "n_train": n_train, "horizon": horizon,
     }
+    gamma = float(ckpt.run_config.get("algo", {}).get("safety_critic", {}).get("gamma", 0.99))
     result.update(evaluate_repertoire(env, skills, e, t_train=t_train, n_train=n_train, horizon=horizon,
-                                      seed=int(cfg.seed), label=ckpt.label, out=out))
+                                      seed=int(cfg.seed), label=ckpt.label, out=out,
+                                      critic=load_safety_critic(ckpt, device), critic_gamma=gamma))
     result["config"] = OmegaConf.to_container(cfg, resolve=True)
     result["run_config"] = ckpt.run_config
     result["wall_seconds"] = round(time.perf_counter() - t0, 1)

@@ -17,20 +17,28 @@ def comparison_rows(results: list[dict]) -> list[dict]:
         "coverage_cells_3d": r["coverage"]["cells_3d"], "coverage_cells_xy": r["coverage"]["cells_xy"],
         "goal_position_success": r.get("goal_following", {}).get("position_success_rate"),
         "constraint_violation_rate": r["constraint_violation_rate"],
+        "calibration": [{k: c[k] for k in ("stochastic", "mean_predicted", "mean_measured", "expected_calibration_error")}
+                        for c in r.get("calibration", [])],
     } for r in results]
 
 
 def comparison_table(rows: list[dict]) -> list[str]:
     """The markdown table of :func:`comparison_rows` (safety per n of the first row's n values)."""
     ns = list(rows[0]["safety_rate_per_n"])
-    header = "| run | " + " | ".join(f"safety n={n}" for n in ns) + " | safety at 3T | cells (3-D) | goal success |"
-    lines = [header, "|" + "---|" * (len(ns) + 4)]
+    header = ("| run | " + " | ".join(f"safety n={n}" for n in ns) + " | safety at 3T | cells (3-D) | goal success | "
+              "E[Q_safe] predicted / measured (sampled) |")
+    lines = [header, "|" + "---|" * (len(ns) + 5)]
     for row in rows:
         cells = " | ".join(f"{row['safety_rate_per_n'].get(n, float('nan')):.3f}" for n in ns)
         goal = row["goal_position_success"]
         lines.append(f"| {row['label']} | {cells} | {row['safety_rate_at_longest_horizon']:.3f} | "
-                     f"{row['coverage_cells_3d']} | {'-' if goal is None else f'{goal:.3f}'} |")
+                     f"{row['coverage_cells_3d']} | {'-' if goal is None else f'{goal:.3f}'} | {_calibration_cell(row)} |")
     return lines
+
+
+def _calibration_cell(row: dict) -> str:
+    sampled = [c for c in row.get("calibration", []) if c["stochastic"]]
+    return f"{sampled[0]['mean_predicted']:.3f} / {sampled[0]['mean_measured']:.3f}" if sampled else "-"
 
 
 def write_comparison(results: list[dict], run_dir: Path) -> None:
@@ -41,4 +49,7 @@ def write_comparison(results: list[dict], run_dir: Path) -> None:
     lines = comparison_table(rows)
     (run_dir / "compare.md").write_text("\n".join(lines) + "\n")
     plots.plot_comparison(rows, run_dir / "compare.png")
+    calibrated = {r["label"]: r["calibration"] for r in results if r.get("calibration")}
+    if calibrated:
+        plots.plot_calibration(calibrated, run_dir / "calibration_compare.png")
     print("\n" + "\n".join(lines))

@@ -81,3 +81,24 @@ def plot_comparison(rows: list[dict], path: Path) -> Path:
     coverage.set_xticks(range(len(rows)), labels, rotation=20, fontsize=7)
     coverage.set(ylabel="unique 5 cm cells visited by the box")
     return _save(fig, path)
+
+
+def plot_calibration(runs: dict[str, list[dict]], path: Path) -> Path:
+    """Reliability curves of the safety critic: mean measured discounted failure return against the mean
+    prediction Q_safe per bin (log-log; the diagonal is a calibrated critic), one line per run and action kind."""
+    fig, ax = plt.subplots(figsize=(5.2, 4.2))
+    low = 1e-4
+    ax.plot([low, 1], [low, 1], color="grey", ls=":", lw=1, label="calibrated")
+    for label, results in runs.items():
+        for r in results:
+            bins = [b for b in r["bins"] if b["count"]]
+            x = [max(b["mean_predicted"], low) for b in bins]
+            y = [max(b["mean_measured"], low) for b in bins]
+            how = "sampled" if r["stochastic"] else "mean"
+            line, = ax.plot(x, y, "o-" if r["stochastic"] else "s--", ms=3,
+                            label=f"{label}, {how}: E[Q] {r['mean_predicted']:.3f} / {r['mean_measured']:.3f}")
+            ax.plot([max(r["mean_predicted"], low)], [max(r["mean_measured"], low)], "*", ms=10, color=line.get_color())
+    ax.set(xscale="log", yscale="log", xlim=(low, 1.05), ylim=(low, 1.05), xlabel="predicted Q_safe(s, a) (bin mean)",
+           ylabel="measured discounted failure return", title="safety critic calibration (star: E over all states)")
+    ax.legend(fontsize=6)
+    return _save(fig, path)

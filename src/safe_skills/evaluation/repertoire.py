@@ -9,8 +9,10 @@ from typing import Any
 import torch
 
 from safe_skills.evaluation import metrics, plots
+from safe_skills.evaluation.calibration import calibration_line, measure_calibration
 from safe_skills.evaluation.goal_following import goal_following
 from safe_skills.evaluation.rollouts import run_skill_rollouts
+from safe_skills.models.safety_critic import SafetyCritic
 from safe_skills.skills.skill_policy import FrozenSkills
 
 
@@ -21,9 +23,11 @@ def summary_horizons(t_train: int, horizon: int) -> list[int]:
 
 
 def evaluate_repertoire(env, skills: FrozenSkills, eval_cfg: Any, *, t_train: int, n_train: int, horizon: int,
-                        seed: int, label: str, out: Path) -> dict:
+                        seed: int, label: str, out: Path, critic: SafetyCritic | None = None,
+                        critic_gamma: float = 0.99) -> dict:
     """Measure ``skills`` in ``env`` (episodes longer than ``horizon``) as ``eval_cfg`` (the ``eval`` section)
-    says; the plots and the animation go to ``out``, their names to ``result["files"]``."""
+    says; the plots and the animation go to ``out``, their names to ``result["files"]``. With ``critic`` (the
+    run's Q_safe, discount ``critic_gamma``) also its calibration."""
     e = eval_cfg
     stochastic = bool(e.stochastic)
     ns = sorted(set(int(n) for n in e.steps_per_skill))
@@ -74,7 +78,16 @@ def evaluate_repertoire(env, skills: FrozenSkills, eval_cfg: Any, *, t_train: in
         result["goal_following"] = runs[0]  # position goals, the first re-planning interval
         result["goal_following_runs"] = runs
 
-    # 4. pictures of a few skills
+    # 4. the safety critic's predicted failure probability against the measured one
+    if e.calibration.enabled and critic is not None:
+        result["calibration"] = calibration_runs(env, skills, critic, e.calibration, n_train=n_train,
+                                                 t_train=t_train, horizon=horizon, gamma=critic_gamma, seed=seed,
+                                                 label=label)
+        files.append(plots.plot_calibration({label: result["calibration"]}, out / "calibration.png").name)
+    elif e.calibration.enabled:
+        print("[eval] calibration skipped: the checkpoint holds no safety critic (slimmed without it)", flush=True)
+
+    # 5. pictures of a few skills
     if e.render.enabled:
         from safe_skills.evaluation.render import render_skills
 
@@ -130,4 +143,20 @@ def goal_following_runs(env, skills: FrozenSkills, goal_cfg: Any, *, n_train: in
             print(f"[eval] goal following ({kind} goals, z re-planned every {k} steps, {steps} steps): success "
                   f"{rate:.3f}, final position error {g['mean_final_position_error_m']:.3f} m, safety rate "
                   f"{g['safety_rate']:.3f}", flush=True)
+    return runs
+
+
+def calibration_runs(env, skills: FrozenSkills, critic: SafetyCritic, calibration_cfg: Any, *, n_train: int,
+                     t_train: int, horizon: int, gamma: float, seed: int, label: str) -> list[dict]:
+    """The critic's calibration on the training composition, with sampled and/or mean actions
+    (``calibration_cfg.actions``), each followed ``calibration_cfg.extra_steps`` past T_train (null: up to
+    ``horizon``)."""
+    extra = calibration_cfg.extra_steps
+    extra = horizon - t_train if extra is None else min(int(extra), horizon - t_train)
+    runs = []
+    for which in calibration_cfg.actions:
+        c = measure_calibration(env, skills, critic, steps_per_skill=n_train, t_train=t_train, gamma=gamma,
+                                extra_steps=max(extra, 0), seed=seed + 211, stochastic=which == "sampled")
+        print(calibration_line(c, label), flush=True)
+        runs.append(c)
     return runs

@@ -35,3 +35,7 @@ def print_eval_table(result: dict) -> None:
         print(f"goal following ({kind} goals, re-planned every {g['replan_every']} steps): success {rate:.3f}, "
               f"final error {g['mean_final_position_error_m']:.3f} m (start {g['mean_start_position_error_m']:.3f} m), "
               f"safety rate {g['safety_rate']:.3f}")
+    for c in result.get("calibration", []):
+        how = "sampled" if c["stochastic"] else "mean"
+        print(f"safety critic ({how} actions): E[Q_safe] {c['mean_predicted']:.4f} predicted, {c['mean_measured']:.4f} "
+              f"measured; ECE {c['expected_calibration_error']:.4f}")

@@ -7,6 +7,7 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 
+from safe_skills.evaluation.calibration import load_safety_critic, measure_calibration
 from safe_skills.evaluation.metrics import unique_cells
 from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
 from safe_skills.skills.skill_sampler import SkillSampler
@@ -74,7 +75,9 @@ def evaluate_testbed(checkpoint: str | Path, num_envs: int = 1024, num_coverage_
       reset for n steps (LSD/METRA's state coverage); ``episode_coverage``: the same over whole episodes;
     - ``mean_skill_distance``: mean distance between the start and the end of one skill;
     - ``goal_following``: zero-shot goal following on the ``reach`` task's goals for T steps, z re-planned
-      every control step and every n steps (:func:`follow_reach_goals`).
+      every control step and every n steps (:func:`follow_reach_goals`);
+    - ``calibration``: the safety critic's E[Q_safe] and reliability bins against the measured discounted
+      failure return, with sampled and with mean actions (:func:`~safe_skills.evaluation.calibration.measure_calibration`).
     """
     from safe_skills.commands.common import make_env
 
@@ -84,7 +87,7 @@ def evaluate_testbed(checkpoint: str | Path, num_envs: int = 1024, num_coverage_
         raise ValueError(f"{checkpoint} was not trained on the point-mass testbed (env.name={run_cfg.env.get('name')})")
     T, n = ckpt.episode_length, ckpt.steps_per_skill
     run_cfg.env.num_envs = num_envs
-    run_cfg.env.episode_length = T + 1  # no time-out inside the measured horizon
+    run_cfg.env.episode_length = 3 * T + 1  # no time-out inside the measured horizons (T; T + 2 T for the calibration)
     env = make_env(run_cfg, device, seed=seed)
     skills = FrozenSkills(ckpt, device)
     names = env.safety.names
@@ -94,6 +97,11 @@ def evaluate_testbed(checkpoint: str | Path, num_envs: int = 1024, num_coverage_
     per_skill = positions[: n + 1, :k]
     distance = (positions[n] - positions[0]).norm(dim=-1)
     goals = [follow_reach_goals(env, skills, PointTaskCfg(), T, k, seed + 2) for k in (1, n)]
+    critic = load_safety_critic(ckpt, device)
+    gamma = float(ckpt.run_config.get("algo", {}).get("safety_critic", {}).get("gamma", 0.99))
+    calibration = [measure_calibration(env, skills, critic, steps_per_skill=n, t_train=T, gamma=gamma, extra_steps=2 * T,
+                                       seed=seed + 3, stochastic=stochastic) for stochastic in (True, False)
+                   ] if critic is not None else []
     return {
         "checkpoint": str(checkpoint), "label": ckpt.label, "iteration": ckpt.payload.get("iter"),
         "num_envs": num_envs, "T": T, "n": n,
@@ -107,4 +115,5 @@ def evaluate_testbed(checkpoint: str | Path, num_envs: int = 1024, num_coverage_
         "mean_skill_distance": float(distance.mean()),
         "max_radius": float(positions.norm(dim=-1).max(dim=0).values.mean()),
         "goal_following": goals,
+        "calibration": calibration,
     }
