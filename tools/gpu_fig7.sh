@@ -49,6 +49,14 @@ detach() {  # detach LOG PIDFILE command...: outlives the call; SIGINT at the ma
   echo $! > "$pidf"
 }
 
+warm() {  # compile mujoco-warp's kernels once per machine, before several processes would each compile them
+  [ -f "$work/warmed" ] && return 0
+  log "warming Warp's kernel cache (one 2-step rollout)"
+  python3 -m safe_skills rollout env.num_envs=64 rollout.steps=2 device="$device" hydra.run.dir="$work/warm" \
+    > "$work/logs/warm.log" 2>&1; local rc=$?; log "warm exit $rc"
+  [ $rc -eq 0 ] && touch "$work/warmed"
+}
+
 slim_skills() {  # the final checkpoint of each finished skill run, without what HRL does not need
   for name in sasd sd; do
     local ck=$skills/$name/checkpoints/latest.pt
@@ -100,9 +108,7 @@ case "$phase" in
     python3 -c "import torch; from importlib.metadata import version as v; print({p: v(p) for p in \
 ('torch', 'warp-lang', 'newton', 'mujoco-warp', 'rsl-rl-lib')}, torch.cuda.get_device_name(0))" > "$work/logs/versions.txt" 2>&1
     log "versions: $(tail -n 1 "$work/logs/versions.txt")"
-    log "warming Warp's kernel cache (one 2-step rollout)"
-    python3 -m safe_skills rollout env.num_envs=64 rollout.steps=2 device="$device" hydra.run.dir="$work/warm" \
-      > "$work/logs/warm.log" 2>&1; log "warm exit $?"
+    warm
     for name in sasd sd; do
       exp=$([ $name = sasd ] && echo sasd_eps005 || echo sd)
       detach "$skills/$name.log" "$skills/$name.pid" python3 -m safe_skills train +experiment=$exp env.num_envs="$n" \
@@ -117,6 +123,7 @@ case "$phase" in
     [ -f "$plan" ] || { log "no plan file $plan"; exit 2; }
     if running $(skill_pids); then log "waiting for the skills to finish"; wait_for 120 $(skill_pids); fi
     slim_skills
+    warm
     launched=0
     while read -r name task method seed steps extra; do
       [[ -z "$name" || "$name" == \#* ]] && continue
