@@ -1,18 +1,18 @@
-"""Helpers shared by the sub-commands: device selection, seeding and building the env from a config."""
+"""Helpers shared by the sub-commands: device selection, seeding, resume checks; the env is built by
+:mod:`safe_skills.envs.factory` (its names are imported here for the commands)."""
 
 from __future__ import annotations
 
 import random
 import re
-from typing import TYPE_CHECKING
 
 from omegaconf import DictConfig
 
-from safe_skills.config_utils import ConfigError, from_mapping, require
-from safe_skills.envs.ambidex_box_cfg import EnvCfg, SimCfg
+from safe_skills.config_utils import ConfigError, require
+from safe_skills.envs.factory import ENV_NAMES, check_env_config, env_configs, env_name, make_env
 
-if TYPE_CHECKING:
-    from safe_skills.envs.safety import SafetyCfg
+__all__ = ["ENV_NAMES", "check_device", "check_env_config", "check_seed", "env_configs", "env_name", "make_env",
+           "resolve_device", "resume_differences", "seed_everything", "warn_resume_changes"]
 
 DEVICE_PATTERN = re.compile(r"^(auto|cpu|cuda|cuda:\d+)$")
 
@@ -27,7 +27,7 @@ def resolve_device(device: str, verbose: bool = False) -> str:
     import torch
     import warp as wp
 
-    from safe_skills.commands.console import init_warp
+    from safe_skills.envs.warp_runtime import init_warp
 
     device = str(device)
     check_device(device)
@@ -59,61 +59,6 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed % (2**32))
     torch.manual_seed(seed)
-
-
-def env_configs(cfg: DictConfig) -> tuple[EnvCfg, SimCfg, SafetyCfg]:
-    """The typed env, sim and safety configs of a composed Hydra config (the modules named in
-    ``safety.modules`` are imported first: their constraints are configured there too)."""
-    from safe_skills.envs.safety import SafetyCfg
-
-    return (
-        from_mapping(EnvCfg, cfg.env, "env"),
-        from_mapping(SimCfg, cfg.sim, "sim"),
-        SafetyCfg.from_mapping(cfg.safety),
-    )
-
-
-ENV_NAMES = ("ambidex_box", "pointmass")
-
-
-def check_env_config(cfg: DictConfig):
-    """The typed env config of ``cfg`` (AMBIDEX: ``EnvCfg``, with ``sim`` and ``safety`` checked too; the point-mass
-    testbed: ``PointMassCfg``), built without a simulator: a bad value fails here with its key named."""
-    if env_name(cfg) == "pointmass":
-        from safe_skills.envs.pointmass import PointMassCfg
-
-        return from_mapping(PointMassCfg, cfg.env, "env")
-    return env_configs(cfg)[0]
-
-
-def env_name(cfg: DictConfig) -> str:
-    """Which scene ``cfg.env`` describes (``env.name``): the AMBIDEX box scene or the point-mass testbed."""
-    name = cfg.env.get("name", "ambidex_box")
-    if name not in ENV_NAMES:
-        raise ConfigError(f"env.name={name!r} is not allowed: expected one of {', '.join(ENV_NAMES)}")
-    return name
-
-
-def make_env(cfg: DictConfig, device: str, seed: int | None = None):
-    """Build the env described by ``cfg`` on ``device`` (seed: ``cfg.seed`` unless given): an
-    :class:`~safe_skills.envs.AmbidexBoxEnv`, or the point-mass testbed for ``env=pointmass``. Says so first
-    when Warp will compile the simulator's kernels (a cold kernel cache)."""
-    seed = int(cfg.seed if seed is None else seed)
-    name = env_name(cfg)
-    from safe_skills.commands.console import warp_kernels_cached
-
-    if not warp_kernels_cached("cpu" if str(device) == "cpu" else "cuda"):
-        where = "about a minute on a CPU" if str(device) == "cpu" else "a minute or two"
-        print(f"compiling Warp kernels (first run only, {where}) ...", flush=True)
-    if name == "pointmass":
-        from safe_skills.envs.pointmass import PointMassCfg
-        from safe_skills.envs.pointmass.env import PointMassEnv
-
-        return PointMassEnv(from_mapping(PointMassCfg, cfg.env, "env"), device=device, seed=seed)
-    from safe_skills.envs.ambidex_box_env import AmbidexBoxEnv
-
-    env_cfg, sim_cfg, safety_cfg = env_configs(cfg)
-    return AmbidexBoxEnv(env_cfg, sim_cfg, safety_cfg, device=device, seed=seed)
 
 
 def resume_differences(cfg: DictConfig, sections: tuple[str, ...], free: tuple[str, ...], changes: str) -> list[str]:

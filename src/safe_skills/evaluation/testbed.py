@@ -7,6 +7,7 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 
+from safe_skills.envs.factory import make_env
 from safe_skills.evaluation.metrics import unique_cells
 from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
 from safe_skills.skills.skill_sampler import SkillSampler
@@ -76,8 +77,6 @@ def evaluate_testbed(checkpoint: str | Path, num_envs: int = 1024, num_coverage_
     - ``goal_following``: zero-shot goal following on the ``reach`` task's goals for T steps, z re-planned
       every control step and every n steps (:func:`follow_reach_goals`).
     """
-    from safe_skills.commands.common import make_env
-
     ckpt = read_skill_checkpoint(checkpoint)
     run_cfg = OmegaConf.create(ckpt.run_config)
     if run_cfg.env.get("name") != "pointmass":
