@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from safe_skills.commands.run_dir import check_can_create, discard_run_dir, eval_dir, sweep_subdir
+from safe_skills.commands.run_dir import check_can_create, discard_run_dir, eval_dir, export_dir, sweep_subdir
 from safe_skills.config_utils import ConfigError
 from safe_skills.runners.checkpoints import config_differences, point_latest, prune_checkpoints
 from cli_runner import run_cli
@@ -38,6 +38,16 @@ def test_eval_dir_sits_beside_the_run_it_judges(tmp_path):
     assert eval_dir(str(run), None, "T") == str(run / "eval" / "T")
     assert eval_dir(None, str(tmp_path / "sweep"), "T") == str(tmp_path / "sweep" / "eval" / "T")
     assert eval_dir("a/*/checkpoints/latest.pt", None, "T") == str(Path("runs") / "eval" / "T")
+
+
+def test_export_dir_sits_beside_the_run_or_the_output(tmp_path):
+    run = tmp_path / "runs" / "train" / "2026-01-01_00-00-00"
+    (run / "checkpoints").mkdir(parents=True)
+    assert export_dir(str(run / "checkpoints" / "latest.pt"), None) == str(run / "export")
+    assert export_dir(str(run), None) == str(run / "export")
+    assert export_dir(str(tmp_path / "slim.pt"), None) == str(tmp_path / "export")
+    assert export_dir(str(run), str(tmp_path / "robot" / "skills.onnx")) == str(tmp_path / "robot")
+    assert export_dir(None, None) == str(Path("runs") / "export")
 
 
 def test_run_directory_probe_and_clean_up(tmp_path):

@@ -15,6 +15,7 @@ COMMANDS = {
     "train": "train SASD (or the SD baseline) skills: safe-skills train +experiment=sasd_eps005",
     "hrl": "learn a task (orientation, position, pose) on frozen skills: task=orientation skills=PATH",
     "eval": "judge trained skills (safety per n and horizon, coverage, goal following, plots): checkpoint=PATH",
+    "export": "the skill policy as one ONNX or TorchScript graph (state, skill) -> action: checkpoint=PATH",
 }
 
 USAGE = "usage: safe-skills <command> [key=value ...] [-m for a Hydra multirun]\n\ncommands:\n" + "\n".join(

@@ -17,6 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 from safe_skills.commands.common import check_device, check_seed, make_env, resolve_device, seed_everything
 from safe_skills.commands.report import shown_path
 from safe_skills.config_utils import ConfigError, require
+from safe_skills.runners.checkpoints import checkpoint_in
 
 if TYPE_CHECKING:
     from safe_skills.skills.skill_policy import SkillCheckpoint
@@ -36,9 +37,9 @@ def checkpoint_paths(cfg: DictConfig) -> list[Path]:
             found = sorted(glob.glob(entry), key=_job_order)
             if not found:
                 raise ConfigError(f"checkpoints={entry!r} matches no file")
-            paths += [_as_checkpoint(Path(p)) for p in found]
+            paths += [checkpoint_in(p) for p in found]
         else:
-            paths.append(_as_checkpoint(Path(entry)))
+            paths.append(checkpoint_in(entry))
     if cfg.sweep:
         sweep = Path(str(cfg.sweep))
         if not sweep.is_dir():
@@ -53,15 +54,6 @@ def checkpoint_paths(cfg: DictConfig) -> list[Path]:
         raise ConfigError("checkpoint=null is not allowed: pass checkpoint=PATH (a checkpoint of `safe-skills train` "
                           "or its run directory), checkpoints=[A,B,...] (paths or globs) or sweep=DIR")
     return paths
-
-
-def _as_checkpoint(path: Path) -> Path:
-    """A run directory stands for its ``checkpoints/latest.pt``."""
-    if path.is_dir():
-        for candidate in (path / "checkpoints" / "latest.pt", path / "latest.pt"):
-            if candidate.is_file():
-                return candidate
-    return path
 
 
 def _job_order(path) -> tuple:

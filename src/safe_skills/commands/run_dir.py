@@ -3,7 +3,8 @@
 - ``${sweep_subdir:...}`` names the job directories of a multirun from the swept values only, path-safe:
   ``0_epsilon-0.01`` (no ``=`` or ``,``, so the paths can be passed back as overrides).
 - ``${eval_dir:...}`` puts ``safe-skills eval checkpoint=RUN/checkpoints/latest.pt`` into ``RUN/eval/<time>``
-  and ``safe-skills eval sweep=DIR`` into ``DIR/eval/<time>``.
+  and ``safe-skills eval sweep=DIR`` into ``DIR/eval/<time>``; ``${export_dir:...}`` puts ``safe-skills export``
+  into ``RUN/export`` (or the directory of its ``output``).
 - A command that fails leaves no directory behind unless it wrote results (a checkpoint, eval.json, ...);
   then the directory stays, with a ``FAILED`` file saying why.
 """
@@ -44,25 +45,41 @@ def sweep_subdir(job_num: int, overrides: Iterable[str]) -> str:
     return path_safe("_".join([str(job_num), *parts]))
 
 
+def run_of_checkpoint(checkpoint: str) -> Path:
+    """The run directory a checkpoint belongs to: ``RUN`` for ``RUN/checkpoints/x.pt`` or the run directory
+    itself, else the checkpoint's own directory."""
+    path = Path(checkpoint)
+    return path if path.is_dir() else path.parent.parent if path.parent.name == "checkpoints" else path.parent
+
+
 def eval_dir(checkpoint: str | None, sweep: str | None, stamp: str) -> str:
     """The default output directory of ``safe-skills eval``: beside the run (or sweep) it judges."""
     if sweep:
         return str(Path(sweep) / "eval" / stamp)
     if checkpoint and not any(c in str(checkpoint) for c in "*?["):
-        path = Path(checkpoint)
-        run = path if path.is_dir() else path.parent.parent if path.parent.name == "checkpoints" else path.parent
-        return str(run / "eval" / stamp)
+        return str(run_of_checkpoint(checkpoint) / "eval" / stamp)
     return str(Path("runs") / "eval" / stamp)
 
 
+def export_dir(checkpoint: str | None, output: str | None) -> str:
+    """The directory of ``safe-skills export``: the one ``output`` goes to, else ``RUN/export`` beside the run."""
+    if output:
+        return str(Path(output).expanduser().parent)
+    if checkpoint:
+        return str(run_of_checkpoint(checkpoint) / "export")
+    return str(Path("runs") / "export")
+
+
 def register_resolvers() -> None:
-    """Make ``${sweep_subdir:...}`` and ``${eval_dir:...}`` known to OmegaConf (once)."""
+    """Make ``${sweep_subdir:...}``, ``${eval_dir:...}`` and ``${export_dir:...}`` known to OmegaConf (once)."""
     from omegaconf import OmegaConf
 
     if not OmegaConf.has_resolver("sweep_subdir"):
         OmegaConf.register_new_resolver("sweep_subdir", lambda num, overrides: sweep_subdir(num, overrides))
     if not OmegaConf.has_resolver("eval_dir"):
         OmegaConf.register_new_resolver("eval_dir", eval_dir)
+    if not OmegaConf.has_resolver("export_dir"):
+        OmegaConf.register_new_resolver("export_dir", export_dir)
 
 
 def check_can_create(path: Path, key: str) -> Path | None:

@@ -215,6 +215,57 @@ class AmbidexBoxEnv(WarpVecEnv):
         """Size of the policy observation (the safety critic's state), from the robot's joint count."""
         return K.policy_obs_dim(self.num_actions)
 
+    def describe_state(self) -> dict:
+        """The policy observation as a robot must rebuild it: entry names, units, frames and the constants of
+        the joint normalisation (JSON-ready)."""
+        return {
+            "names": K.policy_obs_names(self.spec.joint_names),
+            "meaning": "box position (m) relative to the world origin (the robot torso's base position) and its "
+                       "rotation matrix (row-major), both in the world frame (z up); box linear (m/s) and angular "
+                       "(rad/s) velocity in the world frame; q_norm = 2 (q - (lower + upper) / 2) / (upper - lower) "
+                       "per joint (-1 at the lower limit, +1 at the upper); qd_norm = qd / velocity_limit",
+            "joint_names": list(self.spec.joint_names),
+            "joint_lower": self.spec.lower.tolist(),
+            "joint_upper": self.spec.upper.tolist(),
+            "joint_velocity_limit": self.spec.velocity_limit.tolist(),
+        }
+
+    def describe_actions(self) -> dict:
+        """What the env does with an action a (one entry per joint): the action law and its constants, as this
+        env applies them (JSON-ready)."""
+        a, sim = self.cfg.action, self.sim_cfg
+        common = {
+            "names": list(self.spec.joint_names),
+            "type": a.type,
+            "clamp": "each entry is clamped to [-1, 1] first; a non-finite entry becomes 0",
+            "control_hz": 1.0 / self.control_dt,
+            "physics_hz": sim.physics_hz,
+            "decimation": self.decimation,
+            "motor_speed_limit": sim.motor_speed_limit,
+            "gravity_compensation": sim.gravity_compensation,
+            "effort_limit": self.spec.effort_limit.tolist(),
+            "velocity_limit": self.spec.velocity_limit.tolist(),
+        }
+        speed_line = ("then, with motor_speed_limit, where tau * qd > 0: tau *= max(0, 1 - |qd| / velocity_limit); "
+                      if sim.motor_speed_limit else "")
+        gravity = "the robot's weight is compensated separately (gravity_compensation)" \
+            if sim.gravity_compensation else "no gravity compensation"
+        if a.type == "torque":
+            return {**common, "law": f"tau = clamp(a, -1, 1) * effort_limit (N m), held over the control step; "
+                                     f"{speed_line}{gravity}"}
+        return {
+            **common,
+            "law": "q* = clip(q_home + clamp(a, -1, 1) * target_half_range, lower, upper) (rad), held over the control "
+                   "step; at every physics step tau = clamp(Kp (q* - q) - Kd qd, -effort_limit, effort_limit) (N m); "
+                   f"{speed_line}{gravity}",
+            "q_home": self.home_pose.tolist(),
+            "target_half_range": (0.5 * a.target_range * (self.spec.upper - self.spec.lower)).tolist(),
+            "lower": self.spec.lower.tolist(),
+            "upper": self.spec.upper.tolist(),
+            "Kp": np.asarray(self.stiffness, dtype=np.float64).tolist(),
+            "Kd": np.asarray(self.damping, dtype=np.float64).tolist(),
+        }
+
     # ------------------------------------------------------------------------------------------
     # the step, as a sequence of device launches (capturable)
 

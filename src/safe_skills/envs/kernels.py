@@ -22,6 +22,14 @@ def policy_obs_dim(num_joints: int) -> int:
     normalised position and velocity of every joint."""
     return JOINTS_START + 2 * num_joints
 
+
+def policy_obs_names(joint_names: tuple[str, ...] | list[str]) -> list[str]:
+    """Names of the policy observation's entries, in the order :func:`observe_kernel` writes them."""
+    box = ["box_x", "box_y", "box_z"] + [f"box_R{i}{k}" for i in range(3) for k in range(3)]
+    twist = ["box_vx", "box_vy", "box_vz", "box_wx", "box_wy", "box_wz"]
+    return box + twist + [f"q_norm/{j}" for j in joint_names] + [f"qd_norm/{j}" for j in joint_names]
+
+
 FAULT_NONFINITE = 1
 FAULT_OVERFLOW = 2
 

@@ -77,6 +77,16 @@ def prune_checkpoints(directory: Path, keep: int | None) -> list[Path]:
     return removed
 
 
+def checkpoint_in(path: str | Path) -> Path:
+    """``path`` itself, or, for a run directory, its ``checkpoints/latest.pt`` (or ``latest.pt``) where it has one."""
+    path = Path(path)
+    if path.is_dir():
+        for candidate in (path / "checkpoints" / "latest.pt", path / "latest.pt"):
+            if candidate.is_file():
+                return candidate
+    return path
+
+
 def load_checkpoint(path: str | Path, map_location: str | torch.device | None = None) -> dict:
     """Read a checkpoint with ``weights_only=True`` (no arbitrary unpickling); our own message otherwise."""
     import torch

@@ -92,6 +92,26 @@ class PointMassEnv(WarpVecEnv):
         """Size of the policy observation (the safety critic's state)."""
         return K.OBS_DIM
 
+    def describe_state(self) -> dict:
+        """The policy observation's entry names and units (JSON-ready)."""
+        return {"names": ["x", "y", "vx", "vy"],
+                "meaning": "position (m) relative to the centre of the safe disk, then velocity (m/s)"}
+
+    def describe_actions(self) -> dict:
+        """What the env does with an action a = (ax, ay): the force law and its constants (JSON-ready)."""
+        c = self.cfg
+        return {
+            "names": ["ax", "ay"],
+            "type": "force",
+            "clamp": "each entry is clamped to [-1, 1] first; a non-finite action becomes (0, 0)",
+            "law": "dv/dt = force_gain * clamp(a, -1, 1) - damping * v (m/s^2), held over the control step and "
+                   "integrated with `substeps` semi-implicit Euler steps of control_dt / substeps",
+            "control_hz": 1.0 / c.control_dt,
+            "substeps": c.substeps,
+            "force_gain": c.force_gain,
+            "damping": c.damping,
+        }
+
     def _step_kernels(self) -> None:
         n, dev = self.num_envs, self._wp_device
         self.safety.begin_step()
