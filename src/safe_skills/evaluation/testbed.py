@@ -7,6 +7,7 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 
+from safe_skills.envs.factory import make_env
 from safe_skills.evaluation.calibration import load_safety_critic, measure_calibration
 from safe_skills.evaluation.metrics import unique_cells
 from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
@@ -79,8 +80,6 @@ def evaluate_testbed(checkpoint: str | Path, num_envs: int = 1024, num_coverage_
     - ``calibration``: the safety critic's E[Q_safe] and reliability bins against the measured discounted
       failure return, with sampled and with mean actions (:func:`~safe_skills.evaluation.calibration.measure_calibration`).
     """
-    from safe_skills.commands.common import make_env
-
     ckpt = read_skill_checkpoint(checkpoint)
     run_cfg = OmegaConf.create(ckpt.run_config)
     if run_cfg.env.get("name") != "pointmass":
