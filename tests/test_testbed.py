@@ -72,6 +72,7 @@ def test_bad_testbed_config_names_the_key():
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(2400)  # about 9 minutes alone on 2 idle cores; 15 or more while other work shares them
 def test_sasd_skills_are_safe_and_compose_safely_where_sd_skills_do_not(tmp_path):
     """The direction of the paper's two results on the known-answer testbed, seeded, one thread (a seeded run's
     numbers depend on the thread count): SASD (epsilon 0.05) and SD trained for 150 iterations of 512 worlds
