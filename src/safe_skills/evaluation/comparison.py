@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from safe_skills.evaluation import plots
+from safe_skills.files import write_text_atomically
 
 
 def comparison_rows(results: list[dict]) -> list[dict]:
@@ -37,8 +38,8 @@ def write_comparison(results: list[dict], run_dir: Path) -> None:
     """Write compare.json, compare.md and compare.png of several evaluated checkpoints into ``run_dir``; print
     the table."""
     rows = comparison_rows(results)
-    (run_dir / "compare.json").write_text(json.dumps(rows, indent=1))
+    write_text_atomically(run_dir / "compare.json", json.dumps(rows, indent=1))
     lines = comparison_table(rows)
-    (run_dir / "compare.md").write_text("\n".join(lines) + "\n")
+    write_text_atomically(run_dir / "compare.md", "\n".join(lines) + "\n")
     plots.plot_comparison(rows, run_dir / "compare.png")
     print("\n" + "\n".join(lines))

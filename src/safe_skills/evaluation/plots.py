@@ -10,11 +10,16 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from safe_skills.files import atomic_path  # noqa: E402
+
 
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        with atomic_path(path) as partial:
+            fig.savefig(partial, dpi=110)
+    finally:
+        plt.close(fig)
     return path
 
 

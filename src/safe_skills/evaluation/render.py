@@ -20,6 +20,7 @@ import warp as wp  # noqa: E402
 from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
 
 from safe_skills.evaluation.rollouts import run_skill_rollouts  # noqa: E402
+from safe_skills.files import atomic_path  # noqa: E402
 from safe_skills.skills.skill_policy import FrozenSkills  # noqa: E402
 
 _CUBE_EDGES = [(a, b) for a, b in itertools.combinations(range(8), 2) if bin(a ^ b).count("1") == 1]
@@ -120,6 +121,9 @@ def render_skills_gif(
         return artists
 
     animation = FuncAnimation(fig, draw, frames=frames, blit=False)
-    animation.save(str(path), writer=PillowWriter(fps=fps))
-    plt.close(fig)
+    try:
+        with atomic_path(path) as partial:
+            animation.save(str(partial), writer=PillowWriter(fps=fps))
+    finally:
+        plt.close(fig)
     return path
