@@ -7,6 +7,8 @@ defaults:
 
 device: auto          # auto (cuda when a GPU is visible, else cpu), cpu, cuda or cuda:N
 seed: 0
+threads: auto         # torch's CPU threads: auto = 1 per process on the CPU device (torch's default on CUDA; an
+                      # OMP_NUM_THREADS in the environment is kept), or a number
 checkpoint: null      # a checkpoint of `safe-skills train` (.pt), or its run directory (uses checkpoints/latest.pt)
 checkpoints: []       # several (e.g. SASD and SD), each a path, run directory or glob: each is evaluated, then compared
 sweep: null           # a multirun directory of `safe-skills train -m`: compares the latest.pt of every job in it

@@ -8,6 +8,8 @@ defaults:
 
 device: auto          # auto (cuda when a GPU is visible, else cpu), cpu, cuda or cuda:N
 seed: 0
+threads: auto         # torch's CPU threads: auto = 1 per process on the CPU device (torch's default on CUDA; an
+                      # OMP_NUM_THREADS in the environment is kept), or a number
 
 rollout:
   steps: 300          # policy steps (25 Hz by default: 4 episodes of T = 75 per world)

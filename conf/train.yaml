@@ -9,6 +9,8 @@ defaults:
 
 device: auto          # auto (cuda when a GPU is visible, else cpu with 16 worlds), cpu, cuda, cuda:N
 seed: 0
+threads: auto         # torch's CPU threads: auto = 1 per process on the CPU device (torch's default on CUDA; an
+                      # OMP_NUM_THREADS in the environment is kept), or a number
 resume: null          # path of a checkpoint (.pt) to continue from
 resume_allow_changes: false  # true: resume even where env/objective settings differ from the checkpoint's (listed)
 
@@ -16,8 +18,12 @@ skill:
   dim: 3              # dimension of z on the unit hypersphere
   steps_per_skill: 25   # n: a skill is held for n policy steps (1 s at 25 Hz; the paper's n_train = 100 at 100 Hz)
 
-train:
-  max_iterations: null  # total PPO iterations (resume continues up to it); null: 1000 on CUDA, 20 on the CPU
+train:                # the run ends at the first of max_iterations, max_env_steps and max_minutes
+  max_iterations: null  # total PPO iterations (resume continues up to it); null: 1000 on CUDA, 20 on the CPU,
+                        # or no limit when max_env_steps or max_minutes is set
+  max_env_steps: null   # total env steps over all worlds (resume included): as many whole iterations as fit
+  max_minutes: null     # wall-clock minutes of this command, set-up included (e.g. 90 or 0.5): ends with the first
+                        # iteration that finishes after it, saved as at the end; resume= goes on
   num_steps_per_env: 24 # rollout length per iteration
   save_interval: 50     # write checkpoints/model_<k>.pt every this many iterations (and at the end)
   keep_checkpoints: 5   # keep the newest this many model_<k>.pt (null: all); latest.pt is always the newest

@@ -4,10 +4,10 @@ In-process calls share the imports (torch, Warp, Newton and mujoco-warp take abo
 cores) and the loaded Warp kernels, so a short training costs seconds. They run ``safe_skills.cli.main``
 exactly as the console script does: same argument parsing, preflight, Hydra, exit codes and messages; what it
 prints is captured as a subprocess's would be. What a call adds to the process is taken back afterwards: the
-working directory, ``sys.argv`` and ``sys.path``, the SIGINT handler, Hydra's global state, the constraints
-that a user module registered and the modules imported from ``python_path``. A test starts a fresh
-process (with :func:`process_env`) only where the process itself is what it checks: a signal, a terminal,
-or which modules get imported.
+working directory, ``sys.argv`` and ``sys.path``, the SIGINT and SIGTERM handlers, Hydra's global state, the
+constraints that a user module registered, the modules imported from ``python_path`` and torch's thread count
+(``threads`` sets it). A test starts a fresh process (with :func:`process_env`) only where the process itself
+is what it checks: a signal, a terminal, or which modules get imported.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 import traceback
 from pathlib import Path
 
@@ -27,6 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def run_cli(*args: str, cwd: Path, python_path: tuple[Path, ...] = ()) -> subprocess.CompletedProcess:
     """``safe-skills ARGS`` run in this process with ``cwd`` as working directory and ``python_path`` in front
     of ``sys.path``; stdout, stderr and the exit code come back as from :func:`subprocess.run`."""
+    import torch
     from hydra.core.global_hydra import GlobalHydra
 
     from safe_skills import cli
@@ -35,6 +37,7 @@ def run_cli(*args: str, cwd: Path, python_path: tuple[Path, ...] = ()) -> subpro
     out, err = io.StringIO(), io.StringIO()
     saved_cwd, saved_argv, saved_path = os.getcwd(), list(sys.argv), list(sys.path)
     saved_sigint, registered, modules = signal.getsignal(signal.SIGINT), dict(CONSTRAINTS), set(sys.modules)
+    saved_sigterm, saved_threads = signal.getsignal(signal.SIGTERM), torch.get_num_threads()
     GlobalHydra.instance().clear()
     code = 0
     os.chdir(cwd)
@@ -54,6 +57,8 @@ def run_cli(*args: str, cwd: Path, python_path: tuple[Path, ...] = ()) -> subpro
         os.chdir(saved_cwd)
         sys.argv, sys.path[:] = saved_argv, saved_path
         signal.signal(signal.SIGINT, saved_sigint)
+        signal.signal(signal.SIGTERM, saved_sigterm)
+        torch.set_num_threads(saved_threads)
         GlobalHydra.instance().clear()
         CONSTRAINTS.clear()
         CONSTRAINTS.update(registered)
@@ -71,3 +76,27 @@ def process_env(python_path: tuple[Path, ...] = (), **extra: str) -> dict[str, s
     env["PYTHONPATH"] = os.pathsep.join(e for e in entries if e)
     return env
 
+
+def start_cli(*args: str, cwd: Path, sigint_ignored: bool = False, **env: str) -> subprocess.Popen:
+    """``python -m safe_skills ARGS`` in a fresh process; ``sigint_ignored``: with SIGINT ignored from the start,
+    as a non-interactive shell starts a job with ``&``."""
+    environment = process_env(PYTHONUNBUFFERED="1", **env)
+    ignore = (lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if sigint_ignored else None
+    return subprocess.Popen([sys.executable, "-m", "safe_skills", *args], cwd=cwd, env=environment, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=ignore)
+
+
+def read_until(proc: subprocess.Popen, marker: str, timeout: float = 300.0) -> str:
+    """Read the child's stdout line by line until ``marker`` shows (or fail after ``timeout`` s)."""
+    seen, deadline = "", time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        seen += line
+        if marker in line:
+            return seen
+    proc.kill()
+    import pytest
+
+    pytest.fail(f"{marker!r} never appeared:\n{seen}\n{proc.stderr.read()}")

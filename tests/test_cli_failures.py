@@ -7,12 +7,11 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 import torch
 
-from cli_runner import process_env, run_cli
+from cli_runner import process_env, read_until, run_cli, start_cli
 
 TINY = ["+experiment=sasd_eps005", "env.num_envs=2", "env.decimation=2", "env.episode_length=30", "skill.steps_per_skill=10",
         "device=cpu", "train.num_steps_per_env=8"]
@@ -115,15 +114,17 @@ def test_resume_refuses_changed_environment_settings_and_names_them(skill_checkp
 
 
 def test_ctrl_c_saves_interrupted_pt_says_how_to_resume_and_exits_130(tmp_path):
+    # started as a shell script's `cmd &` starts it: with SIGINT ignored (so also when pytest runs in the background)
     out = tmp_path / "run"
-    proc = _start("train", *TINY, "train.max_iterations=100000", f"hydra.run.dir={out}", cwd=tmp_path)
-    stdout = _read_until(proc, "iteration 1/")
+    proc = start_cli("train", *TINY, "train.max_iterations=100000", f"hydra.run.dir={out}", cwd=tmp_path,
+                     sigint_ignored=True)
+    stdout = read_until(proc, "iteration 1/")
     proc.send_signal(signal.SIGINT)
     rest, stderr = proc.communicate(timeout=120)
     stdout += rest
     assert proc.returncode == 130, (stdout[-2000:], stderr[-2000:])
     assert "Traceback" not in stdout + stderr
-    assert "safe-skills train: interrupted" in stderr
+    assert "safe-skills train: interrupted (SIGINT)" in stderr
     saved = out / "checkpoints" / "interrupted.pt"
     assert "saved run/checkpoints/interrupted.pt" in stdout  # paths as typed in the directory the user is in
     assert "resume=run/checkpoints/interrupted.pt" in stdout
@@ -134,31 +135,11 @@ def test_ctrl_c_saves_interrupted_pt_says_how_to_resume_and_exits_130(tmp_path):
 
 
 def test_ctrl_c_before_the_first_iteration_leaves_no_run_directory(tmp_path):
-    proc = _start("train", *TINY, "train.max_iterations=100000", cwd=tmp_path)
-    stdout = _read_until(proc, "[train] SASD")
+    proc = start_cli("train", *TINY, "train.max_iterations=100000", cwd=tmp_path, sigint_ignored=True)
+    stdout = read_until(proc, "[train] SASD")
     proc.send_signal(signal.SIGINT)
     rest, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, (stdout + rest, stderr[-2000:])
     assert "Traceback" not in stdout + rest + stderr
     assert "nothing was saved" in stdout + rest
     assert not (tmp_path / "runs").exists(), list((tmp_path / "runs").rglob("*"))
-
-
-def _start(*args: str, cwd: Path) -> subprocess.Popen:
-    env = process_env(PYTHONUNBUFFERED="1")
-    return subprocess.Popen([sys.executable, "-m", "safe_skills", *args], cwd=cwd, env=env, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-
-
-def _read_until(proc: subprocess.Popen, marker: str, timeout: float = 300.0) -> str:
-    """Read the child's stdout line by line until ``marker`` shows (or fail after ``timeout`` s)."""
-    seen, deadline = "", time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        seen += line
-        if marker in line:
-            return seen
-    proc.kill()
-    pytest.fail(f"{marker!r} never appeared:\n{seen}\n{proc.stderr.read()}")

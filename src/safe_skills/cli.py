@@ -1,7 +1,17 @@
 """The ``safe-skills`` command line: ``safe-skills <command> [hydra overrides ...]``.
 
-Exit codes: 0 done, 2 a config, checkpoint or usage error (one message, no traceback, no run directory
-left behind), 1 an error of the machine (disk full, ...), 130 interrupted with Ctrl-C.
+Exit codes:
+
+- 0: done (also when a budget, ``train.max_env_steps`` or ``train.max_minutes``, ended the run: it is saved as at
+  its end);
+- 1: an error of the machine (disk full, ...);
+- 2: a config, checkpoint or usage error (one message, no traceback, no run directory left behind); a NaN or
+  infinite setting is one;
+- 3: the run diverged: a NaN or Inf in an observation, action, reward, loss, lambda or the networks (one message
+  naming it and the iteration; nothing non-finite is written, the last good checkpoint stays);
+- 130: stopped by SIGINT (Ctrl-C), 143: stopped by SIGTERM: training saves ``checkpoints/interrupted.pt`` and
+  prints the command that resumes from it. Both signals are handled whatever their inherited disposition (a
+  job started with ``&`` by a script inherits SIGINT ignored).
 """
 
 from __future__ import annotations
@@ -22,7 +32,7 @@ USAGE = "usage: safe-skills <command> [key=value ...] [-m for a Hydra multirun]\
 ) + "\n\nExample: safe-skills rollout env.num_envs=64 rollout.steps=300 device=cpu\n" \
     "Hydra's own flags work after the command, e.g. 'safe-skills rollout --cfg job' prints the config."
 
-EXIT_USAGE, EXIT_FAILED, EXIT_INTERRUPTED = 2, 1, 130
+EXIT_USAGE, EXIT_FAILED, EXIT_DIVERGED = 2, 1, 3
 
 _state: dict = {"created_root": None, "sweep_dir": None}
 
@@ -47,6 +57,8 @@ def _task(command: str):
 
         from safe_skills.commands.console import console_log, quiet_third_party_logging
         from safe_skills.commands.run_dir import discard_run_dir, holds_results
+        from safe_skills.runners.finite_guard import NonFiniteError
+        from safe_skills.runners.stop_signals import exit_code_of, stopped_by
 
         hydra_cfg = HydraConfig.get()
         run_dir = Path(hydra_cfg.runtime.output_dir)
@@ -62,9 +74,12 @@ def _task(command: str):
             except _user_errors() as err:
                 code, message = EXIT_USAGE, str(err)
                 print(f"safe-skills {command}: error: {err}", file=sys.stderr, flush=True)
-            except KeyboardInterrupt:
-                code, message = EXIT_INTERRUPTED, "interrupted (Ctrl-C)"
-                print(f"safe-skills {command}: interrupted", file=sys.stderr, flush=True)
+            except NonFiniteError as err:
+                code, message = EXIT_DIVERGED, str(err)
+                print(f"safe-skills {command}: error: {err}", file=sys.stderr, flush=True)
+            except KeyboardInterrupt as stop:
+                code, message = exit_code_of(stop), f"interrupted ({stopped_by(stop)})"
+                print(f"safe-skills {command}: interrupted ({stopped_by(stop)})", file=sys.stderr, flush=True)
             except OSError as err:
                 code, message = EXIT_FAILED, str(err)
                 print(f"safe-skills {command}: error: {err}", file=sys.stderr, flush=True)
@@ -72,7 +87,8 @@ def _task(command: str):
                 discard_run_dir(run_dir, fresh, f"{type(err).__name__}: {err}", _state["created_root"])
                 raise
         if code:
-            done = discard_run_dir(run_dir, fresh, message, _state["created_root"], mark=code != EXIT_INTERRUPTED)
+            interrupted = code > 128
+            done = discard_run_dir(run_dir, fresh, message, _state["created_root"], mark=not interrupted)
             if done.startswith("kept,"):
                 print(f"safe-skills {command}: run directory {run_dir} {done}", file=sys.stderr)
             sys.exit(code)
@@ -90,7 +106,17 @@ def _split_flags(args: list[str]) -> tuple[list[str], bool, bool]:
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``safe-skills`` console script."""
-    argv = list(sys.argv[1:] if argv is None else argv)
+    from safe_skills.runners.budget import mark_command_start
+    from safe_skills.runners.stop_signals import STOP
+
+    mark_command_start()
+    with STOP.handled():  # SIGINT and SIGTERM: a clean stop, whatever their inherited disposition
+        _main(list(sys.argv[1:] if argv is None else argv))
+
+
+def _main(argv: list[str]) -> None:
+    from safe_skills.runners.stop_signals import exit_code_of
+
     if not argv or argv[0] in ("-h", "--help", "help"):
         print(USAGE)
         sys.exit(0 if argv else EXIT_USAGE)
@@ -98,10 +124,13 @@ def main(argv: list[str] | None = None) -> None:
     if command not in COMMANDS:
         print(f"safe-skills: unknown command {command!r}; allowed: {', '.join(COMMANDS)}\n\n{USAGE}", file=sys.stderr)
         sys.exit(EXIT_USAGE)
-    import hydra
+    try:
+        import hydra
 
-    from safe_skills.commands import preflight, run_dir
-    from safe_skills.paths import config_dir
+        from safe_skills.commands import preflight, run_dir
+        from safe_skills.paths import config_dir
+    except KeyboardInterrupt as stop:
+        _fail(command, "interrupted", exit_code_of(stop))
 
     run_dir.register_resolvers()
     _state.update(created_root=None, sweep_dir=None)  # per call: main() may run more than once in a process
@@ -114,14 +143,14 @@ def main(argv: list[str] | None = None) -> None:
             checked = preflight.run(command, overrides, multirun)
         except _user_errors() as err:
             _fail(command, err, EXIT_USAGE)
-        except KeyboardInterrupt:
-            _fail(command, "interrupted", EXIT_INTERRUPTED)
+        except KeyboardInterrupt as stop:
+            _fail(command, "interrupted", exit_code_of(stop))
         _state["created_root"] = checked.created_root
     sys.argv = [f"safe-skills {command}", *rest]
     try:
         hydra.main(config_path=str(config_dir()), config_name=command, version_base="1.3")(_task(command))()
-    except KeyboardInterrupt:  # outside the task (Hydra composing or launching)
-        _fail(command, "interrupted", EXIT_INTERRUPTED)
+    except KeyboardInterrupt as stop:  # outside the task (Hydra composing or launching)
+        _fail(command, "interrupted", exit_code_of(stop))
     except SystemExit as stop:
         if multirun and stop.code:
             _drop_empty_sweep()

@@ -32,6 +32,41 @@ def require_finite(key: str, value: float) -> None:
     require(isinstance(value, (int, float)) and math.isfinite(value), key, value, "a finite number")
 
 
+def nonfinite_settings(tree: Any, prefix: str = "") -> list[tuple[str, float]]:
+    """(dotted key, value) of every float in a nested mapping/list that is NaN or infinite."""
+    found: list[tuple[str, float]] = []
+    if isinstance(tree, Mapping):
+        for key, value in tree.items():
+            found += nonfinite_settings(value, f"{prefix}.{key}" if prefix else str(key))
+    elif isinstance(tree, (list, tuple)):
+        for i, value in enumerate(tree):
+            found += nonfinite_settings(value, f"{prefix}[{i}]")
+    elif isinstance(tree, float) and not math.isfinite(tree):
+        found.append((prefix, tree))
+    return found
+
+
+def check_finite_config(cfg: Any) -> None:
+    """Raise :class:`ConfigError` naming every key whose value is NaN or infinite (``algo.reward_scale=nan``):
+    no setting of this project means anything as a NaN or an infinity, and a run on one diverges."""
+    found = nonfinite_settings(_to_plain_unresolved(cfg))
+    if not found:
+        return
+    listed = ", ".join(f"{key}={value}" for key, value in found)
+    verb, what = ("is", "a finite number") if len(found) == 1 else ("are", "finite numbers")
+    raise ConfigError(f"{listed} {verb} not allowed: expected {what} (NaN and infinities are refused in every "
+                      "setting)")
+
+
+def _to_plain_unresolved(value: Any) -> Any:
+    """Plain containers of an OmegaConf config without resolving interpolations (they stay strings)."""
+    from omegaconf import DictConfig, ListConfig, OmegaConf
+
+    if isinstance(value, (DictConfig, ListConfig)):
+        return OmegaConf.to_container(value, resolve=False)
+    return value
+
+
 def _to_plain(value: Any) -> Any:
     """Convert OmegaConf containers into plain Python objects."""
     try:

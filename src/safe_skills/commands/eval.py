@@ -16,7 +16,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from safe_skills.commands.common import check_device, check_seed, make_env, resolve_device, seed_everything
 from safe_skills.commands.report import shown_path
-from safe_skills.config_utils import ConfigError, require
+from safe_skills.commands.threads import apply_threads, check_threads
+from safe_skills.config_utils import ConfigError, check_finite_config, require
+from safe_skills.files import write_text_atomically
 
 if TYPE_CHECKING:
     from safe_skills.skills.skill_policy import SkillCheckpoint
@@ -73,8 +75,10 @@ def validate(cfg: DictConfig) -> None:
     """Every check that needs no simulator, including that each checkpoint is a readable skills checkpoint."""
     from safe_skills.skills.skill_policy import read_skill_checkpoint
 
+    check_finite_config(cfg)
     check_device(cfg.device)
     check_seed(cfg.seed)
+    check_threads(cfg.threads)
     _validate(cfg)
     for path in checkpoint_paths(cfg):
         read_skill_checkpoint(path)
@@ -86,18 +90,27 @@ def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
     from safe_skills.skills.skill_policy import read_skill_checkpoint
 
     paths = checkpoint_paths(cfg)
+    check_finite_config(cfg)
     _validate(cfg)
     seed_everything(cfg.seed)
     device = resolve_device(cfg.device, bool(cfg.log.verbose))
+    apply_threads(cfg.threads, device)
     checkpoints = [read_skill_checkpoint(p) for p in paths]  # fail before any simulation on a bad file
     results = []
     for i, ckpt in enumerate(checkpoints):
         out = run_dir if len(checkpoints) == 1 else run_dir / f"{i}_{_slug(ckpt.label)}"
         out.mkdir(parents=True, exist_ok=True)
-        if ckpt.run_config.get("env", {}).get("name") == "pointmass":
-            results.append(_evaluate_testbed(ckpt, cfg, device, out))
-            continue
-        results.append(evaluate_checkpoint(ckpt, cfg, device, out))
+        try:
+            if ckpt.run_config.get("env", {}).get("name") == "pointmass":
+                results.append(_evaluate_testbed(ckpt, cfg, device, out))
+                continue
+            results.append(evaluate_checkpoint(ckpt, cfg, device, out))
+        except KeyboardInterrupt as stop:  # SIGINT or SIGTERM: every file written is whole (written atomically)
+            from safe_skills.runners.stop_signals import stopped_by
+
+            print(f"\n[eval] interrupted ({stopped_by(stop)}) while judging {ckpt.label}: its eval.json was not "
+                  f"written{f'; {i} checkpoint(s) before it were judged' if i else ''}", flush=True)
+            raise
     if any(r.get("testbed") for r in results):
         return results
     if len(results) > 1:
@@ -116,7 +129,7 @@ def _evaluate_testbed(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, out: 
     result = evaluate_testbed(ckpt.path, num_envs=int(cfg.env.num_envs or 1024), seed=int(cfg.seed) + 1000,
                               device=device)
     result["testbed"] = True
-    (out / "eval.json").write_text(json.dumps(result, indent=1))
+    write_text_atomically(out / "eval.json", json.dumps(result, indent=1))
     print(f"[eval] {result['label']} on the point-mass testbed: safety rate {result['safety_rate']:.3f} (mean actions), "
           f"{result['safety_rate_stochastic']:.3f} (sampled); coverage {result['coverage']} cells of "
           f"{result['cell_size']} m over {result['coverage_skills']} skills; {result['mean_skill_distance']:.2f} m per "
@@ -186,7 +199,7 @@ def evaluate_checkpoint(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, out
     result["config"] = OmegaConf.to_container(cfg, resolve=True)
     result["run_config"] = ckpt.run_config
     result["wall_seconds"] = round(time.perf_counter() - t0, 1)
-    (out / "eval.json").write_text(json.dumps(result, indent=1))
+    write_text_atomically(out / "eval.json", json.dumps(result, indent=1))
     print_eval_table(result)
     print(f"[eval] wrote {shown_path(out / 'eval.json')} and {', '.join(result['files'])}", flush=True)
     return result

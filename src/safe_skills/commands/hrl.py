@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import shlex
 import time
 from pathlib import Path
 
@@ -11,7 +10,9 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from safe_skills.commands import report
 from safe_skills.commands.common import (check_device, check_env_config, check_seed, env_name, make_env,
                                         resolve_device, resume_differences, seed_everything, warn_resume_changes)
-from safe_skills.config_utils import ConfigError, require
+from safe_skills.commands.threads import apply_threads, check_threads, threads_note
+from safe_skills.config_utils import ConfigError, check_finite_config, require
+from safe_skills.runners.budget import ENV_STEPS, ITERATIONS, TrainingBudget, check_budget_settings
 from safe_skills.runners.checkpoints import CheckpointError
 
 ALGOS = ("hrl", "saferl")
@@ -29,8 +30,10 @@ def validate(cfg: DictConfig) -> list[str]:
     Returns the settings that differ from the resume checkpoint's where ``resume_allow_changes`` lets them."""
     from safe_skills.tasks.registry import task_settings
 
+    check_finite_config(cfg)
     check_device(cfg.device)
     check_seed(cfg.seed)
+    check_threads(cfg.threads)
     name = cfg.algo.get("name")
     require(name in ALGOS, "algo", name, f"one of {', '.join(ALGOS)} for `safe-skills hrl`")
     check_env_config(cfg)
@@ -44,10 +47,7 @@ def validate(cfg: DictConfig) -> list[str]:
     elif not cfg.skills:
         raise ConfigError("skills=null is not allowed with algo=hrl: pass skills=PATH, a checkpoint of "
                           "`safe-skills train` (or algo=saferl for the flat baseline, which needs none)")
-    budget, its = cfg.train.max_env_steps, cfg.train.max_iterations
-    require(budget is None or (isinstance(budget, int) and budget >= 1), "train.max_env_steps", budget,
-            "an integer >= 1 or null")
-    require(its is None or (isinstance(its, int) and its >= 1), "train.max_iterations", its, "an integer >= 1 or null")
+    check_budget_settings(cfg.train)
     require(isinstance(cfg.train.save_interval, int) and cfg.train.save_interval >= 1, "train.save_interval",
             cfg.train.save_interval, "an integer >= 1")
     report.check_keep_checkpoints(cfg.train.keep_checkpoints)
@@ -94,6 +94,7 @@ def build(cfg: DictConfig, run_dir: Path):
     seed_everything(cfg.seed)
     verbose = bool(OmegaConf.select(cfg, "log.verbose", default=False))
     device = resolve_device(cfg.device, verbose)
+    threads = apply_threads(cfg.threads, device)  # before the env and the networks exist
     skills = ckpt = None
     if name == "hrl":
         ckpt = read_skill_checkpoint(cfg.skills)
@@ -134,62 +135,50 @@ def build(cfg: DictConfig, run_dir: Path):
     horizon = base_env.max_episode_length
     source = "task.episode_length" if task_cfg.episode_length is not None else "env.episode_length"
     skills_per_episode = f" = {horizon / n:g} skills of n = {n}" if name == "hrl" else ""
-    print(f"[hrl] task {task_cfg.name}: {what}; {base_env.num_envs} worlds on {device}; episodes of T = {horizon} "
+    print(f"[hrl] task {task_cfg.name}: {what}; {base_env.num_envs} worlds on {device} ({threads_note(threads)}); "
+          f"episodes of T = {horizon} "
           f"control steps ({source}){skills_per_episode}; reward {task_cfg.reward}, goal observation "
           f"{task_cfg.goal_observation}; run directory {report.shown_path(run_dir)}", flush=True)
     runner = TaskRunner(
         env, train_cfg, run_dir, device, fingerprint, run_config=OmegaConf.to_container(cfg, resolve=True),
         verbose=verbose, summary_every=OmegaConf.select(cfg, "log.summary_every", default=None),
-        keep_checkpoints=OmegaConf.select(cfg, "train.keep_checkpoints", default=None))
+        keep_checkpoints=OmegaConf.select(cfg, "train.keep_checkpoints", default=None),
+        budget=TrainingBudget.from_config(cfg.train, default_max_iterations(device)))
     return runner, env, skills
 
 
-def iterations_for(cfg: DictConfig, runner, device: str) -> int:
-    """Total iterations: as many whole ones as fit in ``train.max_env_steps`` when set (never more), else
-    ``train.max_iterations`` (or its default)."""
-    per_iteration = runner.env_steps_per_iteration
-    if cfg.train.max_env_steps is not None:
-        budget = cfg.train.max_env_steps
-        require(isinstance(budget, int) and budget >= per_iteration, "train.max_env_steps", budget,
-                f"at least one iteration's {per_iteration:,} env steps (algo.num_steps_per_env "
-                f"{runner.cfg['num_steps_per_env']} x {runner.env.num_envs} worlds x "
-                f"{getattr(runner.env, 'steps_per_skill', 1)} control steps per action)")
-        return budget // per_iteration
-    its = cfg.train.max_iterations
-    require(its is None or (isinstance(its, int) and its >= 1), "train.max_iterations", its, "an integer >= 1 or null")
-    return its or (300 if str(device).startswith("cuda") else 10)
+def default_max_iterations(device: str) -> int:
+    """Iterations when ``train.max_iterations`` is null (and no env-step or time budget is set): 300 on CUDA,
+    10 on the CPU."""
+    return 300 if str(device).startswith("cuda") else 10
 
 
 def run(cfg: DictConfig, run_dir: Path) -> None:
-    """Train the task policy to the iteration budget; resume if asked."""
+    """Train the task policy until the first budget runs out (``train.max_iterations``, ``train.max_env_steps``,
+    ``train.max_minutes``); resume if asked."""
     warn_resume_changes("[hrl]", validate(cfg))
     t0 = time.perf_counter()
     runner = None
     budget = cfg.train.max_env_steps
-    of_budget = f" of the train.max_env_steps budget of {budget:,}" if budget is not None else ""
+    of_budget = f" of the {ENV_STEPS} budget of {budget:,}" if budget is not None else ""
     try:
         runner, env, _ = build(cfg, run_dir)
         if cfg.resume:
             runner.load(str(cfg.resume))
             print(f"[hrl] resumed from {cfg.resume} after {runner.completed_iterations} iterations", flush=True)
-        total = iterations_for(cfg, runner, runner.device)
-        remaining = total - runner.completed_iterations
-        if remaining <= 0:
-            raise ConfigError(f"train.max_iterations={total} is not allowed: the checkpoint already has "
-                              f"{runner.completed_iterations} iterations; raise it to continue")
-        print(f"[hrl] {remaining} iteration{'s' if remaining != 1 else ''} of {runner.env_steps_per_iteration:,} env "
-              f"steps = {remaining * runner.env_steps_per_iteration:,} env steps{of_budget}; ready in "
-              f"{time.perf_counter() - t0:.0f} s", flush=True)
-        runner.learn(remaining, init_at_random_ep_len=False)
-    except KeyboardInterrupt:
-        report.interrupted("[hrl]", runner, "hrl")
+        per_iteration = runner.env_steps_per_iteration
+        runner.budget.check_room(runner.completed_iterations, runner.total_env_steps, per_iteration,
+                                 f"algo.num_steps_per_env {runner.cfg['num_steps_per_env']} x {runner.env.num_envs} "
+                                 f"worlds x {getattr(runner.env, 'steps_per_skill', 1)} control steps per action")
+        plan = runner.budget.plan(runner.completed_iterations, runner.total_env_steps, per_iteration)
+        print(f"[hrl] {plan}; ready in {time.perf_counter() - t0:.0f} s", flush=True)
+        runner.learn(None, init_at_random_ep_len=False)
+    except KeyboardInterrupt as stop:
+        report.interrupted("[hrl]", runner, "hrl", stop)
         raise
     if runner.is_main_rank:
-        done = runner.completed_iterations * runner.env_steps_per_iteration
-        note = f"{done:,} env steps done{of_budget}" if budget is not None else None
-        kept = report.command_overrides(("resume", "hydra.run.dir", "train.max_iterations", "train.max_env_steps"))
-        resume = " ".join(["safe-skills hrl", *map(shlex.quote, kept),
-                           f"resume={report.shown_path(run_dir / 'checkpoints' / 'latest.pt')}",
-                           f"train.max_iterations={2 * runner.completed_iterations}"])
+        note = f"{runner.total_env_steps:,} env steps done{of_budget}" if budget is not None else None
+        latest = run_dir / "checkpoints" / "latest.pt"
+        resume = report.go_on_command("hrl", latest, runner.stopped_by or ITERATIONS, runner)
         report.finished("[hrl]", runner, run_dir, short_run_hint=note,
                         next_commands=[f"tensorboard --logdir {report.shown_path(run_dir)}", f"{resume}   # go on"])

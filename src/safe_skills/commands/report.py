@@ -49,19 +49,46 @@ def command_overrides(drop: tuple[str, ...]) -> list[str]:
     return [o for o in overrides if o.split("=", 1)[0].lstrip("+~") not in drop]
 
 
-def interrupted(tag: str, runner, command: str) -> None:
-    """After Ctrl-C: where ``interrupted.pt`` went and the command that resumes from it (``runner`` is None
-    when the interrupt came before it was built)."""
+def interrupted(tag: str, runner, command: str, stop: KeyboardInterrupt | None = None) -> None:
+    """After a SIGINT (Ctrl-C) or SIGTERM: where ``interrupted.pt`` went and the command that resumes from it
+    (``runner`` is None when the signal came before it was built)."""
+    from safe_skills.runners.stop_signals import stopped_by
+
     if runner is not None and not runner.is_main_rank:
         return
+    signal_name = stopped_by(stop) if stop is not None else "SIGINT"
     path = runner.interrupted_checkpoint if runner is not None else None
     if path is None:
-        print(f"\n{tag} interrupted before the first iteration finished; nothing was saved", flush=True)
+        done = runner.completed_iterations if runner is not None else 0
+        if not done:
+            print(f"\n{tag} interrupted ({signal_name}) before the first iteration finished; nothing was saved",
+                  flush=True)
+            return
+        last = runner.last_checkpoint or (Path(runner.resumed_from) if runner.resumed_from else None)
+        kept = f"; the last checkpoint is {shown_path(last)}" if last is not None else ""
+        print(f"\n{tag} stopped at once ({signal_name} again) after {done} iterations; interrupted.pt was not "
+              f"written{kept}", flush=True)
         return
-    again = command_overrides(("resume", "hydra.run.dir"))
-    line = " ".join(["safe-skills", command, *map(shlex.quote, again), f"resume={shown_path(path)}"])
-    print(f"\n{tag} interrupted after {runner.completed_iterations} of {runner.total_iterations} iterations; "
+    line = go_on_command(command, path)
+    of_total = f" of {runner.total_iterations}" if runner.total_iterations is not None else ""
+    print(f"\n{tag} interrupted ({signal_name}) after {runner.completed_iterations}{of_total} iterations; "
           f"saved {shown_path(path)}\n{tag} to go on from there: {line}", flush=True)
+
+
+def go_on_command(command: str, checkpoint: Path, stopped_by: str | None = None, runner=None) -> str:
+    """The command line that resumes ``checkpoint`` with this command's overrides; after a run that ended at
+    ``train.max_iterations`` or ``train.max_env_steps`` (``stopped_by``), with that budget doubled."""
+    from safe_skills.runners.budget import ENV_STEPS, ITERATIONS
+
+    drop, extra = ["resume", "hydra.run.dir"], []
+    if stopped_by == ITERATIONS and runner is not None:
+        drop.append(ITERATIONS)
+        extra.append(f"{ITERATIONS}={2 * runner.completed_iterations}")
+    elif stopped_by == ENV_STEPS and runner is not None:
+        drop.append(ENV_STEPS)
+        extra.append(f"{ENV_STEPS}={2 * runner.total_env_steps}")
+    again = command_overrides(tuple(drop))
+    return " ".join(["safe-skills", command, *map(shlex.quote, again), f"resume={shown_path(checkpoint)}", *extra])
 
 
 def finished(tag: str, runner, run_dir: Path, short_run_hint: str | None = None,

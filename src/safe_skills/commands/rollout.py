@@ -10,15 +10,19 @@ from omegaconf import DictConfig, OmegaConf
 
 from safe_skills.commands.common import check_device, check_env_config, check_seed, make_env, resolve_device, \
     seed_everything
-from safe_skills.config_utils import require
+from safe_skills.commands.threads import apply_threads, check_threads
+from safe_skills.config_utils import check_finite_config, require
+from safe_skills.files import write_text_atomically
 from safe_skills.evaluation.noise_rollout import NOISES, ActionNoise, noise_rollout
 from safe_skills.evaluation.tables import print_rollout_table
 
 
 def validate(cfg: DictConfig) -> None:
     """Every check that needs no simulator (run before the run directory is made, and by :func:`run`)."""
+    check_finite_config(cfg)
     check_device(cfg.device)
     check_seed(cfg.seed)
+    check_threads(cfg.threads)
     r = cfg.rollout
     require(isinstance(r.steps, int) and r.steps >= 1, "rollout.steps", r.steps, "an integer >= 1")
     require(r.noise in NOISES, "rollout.noise", r.noise, " or ".join(NOISES))
@@ -35,6 +39,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     steps, scale = r.steps, r.action_scale
     seed_everything(cfg.seed)
     device = resolve_device(cfg.device, bool(cfg.log.verbose))
+    apply_threads(cfg.threads, device)
     t0 = time.perf_counter()
     print(f"[rollout] building {cfg.env.num_envs or 'default number of'} worlds on {device} ...", flush=True)
     env = make_env(cfg, device)
@@ -47,6 +52,6 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     result = {"num_envs": env.num_envs, "steps": steps, "device": device, "noise": r.noise, **stats,
               "config": OmegaConf.to_container(cfg, resolve=True)}
     print_rollout_table(result)
-    (run_dir / "rollout.json").write_text(json.dumps(result, indent=2))
+    write_text_atomically(run_dir / "rollout.json", json.dumps(result, indent=2))
     print(f"[rollout] wrote {run_dir / 'rollout.json'}")
     return result

@@ -11,7 +11,9 @@ from omegaconf import DictConfig, OmegaConf
 from safe_skills.commands import report
 from safe_skills.commands.common import (check_device, check_env_config, check_seed, make_env, resolve_device,
                                         resume_differences, seed_everything, warn_resume_changes)
-from safe_skills.config_utils import ConfigError, require
+from safe_skills.commands.threads import apply_threads, check_threads, threads_note
+from safe_skills.config_utils import check_finite_config, require
+from safe_skills.runners.budget import ITERATIONS, TrainingBudget, check_budget_settings
 
 RESUME_SECTIONS = ("env", "sim", "safety", "skill", "algo", "policy", "value")
 """Settings that define the environment, the objective or the networks: a resume must keep them."""
@@ -32,8 +34,7 @@ def build_train_cfg(cfg: DictConfig) -> dict:
     require(name == "sasd", "algo", name, "sasd for `safe-skills train` (hrl and saferl belong to `safe-skills hrl`)")
     sasd_settings(algo)  # every algorithm key and value checked here, before anything is built
     train = cfg.train
-    require(train.max_iterations is None or (isinstance(train.max_iterations, int) and train.max_iterations >= 1),
-            "train.max_iterations", train.max_iterations, "an integer >= 1 or null")
+    check_budget_settings(train)
     require(isinstance(train.num_steps_per_env, int) and train.num_steps_per_env >= 1, "train.num_steps_per_env",
             train.num_steps_per_env, "an integer >= 1")
     require(isinstance(train.save_interval, int) and train.save_interval >= 1, "train.save_interval",
@@ -74,8 +75,10 @@ def validate(cfg: DictConfig) -> list[str]:
 
     Runs before the run directory is made (and again at the start of :func:`run`). Returns the settings
     that differ from the resume checkpoint's where ``resume_allow_changes`` lets them."""
+    check_finite_config(cfg)
     check_device(cfg.device)
     check_seed(cfg.seed)
+    check_threads(cfg.threads)
     build_train_cfg(cfg)
     report.check_log_settings(cfg)
     report.check_keep_checkpoints(cfg.train.keep_checkpoints)
@@ -90,7 +93,8 @@ def validate(cfg: DictConfig) -> list[str]:
 
 
 def default_max_iterations(device: str) -> int:
-    """Iterations when ``train.max_iterations`` is null: 1000 on CUDA, a short 20 on the CPU."""
+    """Iterations when ``train.max_iterations`` is null (and no env-step or time budget is set): 1000 on CUDA, a
+    short 20 on the CPU."""
     return 1000 if str(device).startswith("cuda") else 20
 
 
@@ -130,6 +134,7 @@ def build_runner(cfg: DictConfig, run_dir: Path):
     device = resolve_device(cfg.device, verbose)
     if world_size > 1 and device.startswith("cuda"):
         device = f"cuda:{local_rank}"
+    threads = apply_threads(cfg.threads, device)  # before the env and the networks exist
     seed = int(cfg.seed) + rank
     seed_everything(seed)
     train_cfg = build_train_cfg(cfg)
@@ -139,17 +144,19 @@ def build_runner(cfg: DictConfig, run_dir: Path):
     env = SkillConditionedEnv(base_env, sampler)
     mode = "SASD (epsilon = %g)" % cfg.algo.epsilon if cfg.algo.safety_enabled else "SD (no safety term)"
     where = f" (rank {rank} of {world_size})" if world_size > 1 else ""
-    print(f"[train] {mode} on {base_env.num_envs} worlds, device {device}{where}, run directory "
-          f"{report.shown_path(run_dir)}", flush=True)
+    print(f"[train] {mode} on {base_env.num_envs} worlds, device {device} ({threads_note(threads)}){where}, run "
+          f"directory {report.shown_path(run_dir)}", flush=True)
     runner = SASDRunner(env, train_cfg, run_dir, device, fingerprint(cfg, env, train_cfg), skill_sampler=sampler,
                         run_config=OmegaConf.to_container(cfg, resolve=True), verbose=verbose,
                         summary_every=OmegaConf.select(cfg, "log.summary_every", default=None),
-                        keep_checkpoints=OmegaConf.select(cfg, "train.keep_checkpoints", default=None))
+                        keep_checkpoints=OmegaConf.select(cfg, "train.keep_checkpoints", default=None),
+                        budget=TrainingBudget.from_config(cfg.train, default_max_iterations(device)))
     return runner
 
 
 def run(cfg: DictConfig, run_dir: Path) -> None:
-    """Build env, skill sampler and runner; resume if asked; train to ``train.max_iterations``."""
+    """Build env, skill sampler and runner; resume if asked; train until the first budget runs out
+    (``train.max_iterations``, ``train.max_env_steps``, ``train.max_minutes``)."""
     warn_resume_changes("[train]", validate(cfg))
     t0 = time.perf_counter()
     runner = None
@@ -159,27 +166,30 @@ def run(cfg: DictConfig, run_dir: Path) -> None:
             runner.load(str(cfg.resume))
             print(f"[train] resumed from {cfg.resume} after {runner.completed_iterations} iterations "
                   f"(lambda = {runner.alg.safety.multiplier.value:.4f})", flush=True)
-        max_iterations = cfg.train.max_iterations or default_max_iterations(runner.device)
-        remaining = max_iterations - runner.completed_iterations
-        if remaining <= 0:
-            raise ConfigError(
-                f"train.max_iterations={max_iterations} is not allowed: the checkpoint already has "
-                f"{runner.completed_iterations} iterations; raise train.max_iterations to continue"
-            )
-        print(f"[train] {remaining} iteration{'s' if remaining != 1 else ''} of {runner.env_steps_per_iteration:,} "
-              f"env steps ({runner.cfg['num_steps_per_env']} steps x {runner.env.num_envs} worlds); ready in "
-              f"{time.perf_counter() - t0:.0f} s", flush=True)
-        runner.learn(remaining)
-    except KeyboardInterrupt:
-        report.interrupted("[train]", runner, "train")
+        steps, worlds = runner.cfg["num_steps_per_env"], runner.env.num_envs
+        per_iteration = runner.env_steps_per_iteration
+        runner.budget.check_room(runner.completed_iterations, runner.total_env_steps, per_iteration,
+                                 f"train.num_steps_per_env {steps} x {worlds} worlds")
+        plan = runner.budget.plan(runner.completed_iterations, runner.total_env_steps, per_iteration,
+                                  f"{steps} steps x {worlds} worlds")
+        print(f"[train] {plan}; ready in {time.perf_counter() - t0:.0f} s", flush=True)
+        runner.learn(None)
+    except KeyboardInterrupt as stop:
+        report.interrupted("[train]", runner, "train", stop)
         raise
     if runner.is_main_rank:
-        report.finished("[train]", runner, run_dir, short_run_hint=_short_run_hint(runner))
+        latest = run_dir / "checkpoints" / "latest.pt"
+        next_commands = None
+        if runner.stopped_by not in (None, ITERATIONS):  # a budget other than the iterations ended it
+            next_commands = [f"safe-skills eval checkpoint={report.shown_path(latest)}",
+                             f"tensorboard --logdir {report.shown_path(run_dir)}",
+                             f"{report.go_on_command('train', latest, runner.stopped_by, runner)}   # go on"]
+        report.finished("[train]", runner, run_dir, short_run_hint=_short_run_hint(runner), next_commands=next_commands)
 
 
 def _short_run_hint(runner) -> str | None:
     """What to say when the run was far too short to learn anything (a CPU smoke run)."""
-    steps = runner.completed_iterations * runner.env_steps_per_iteration
+    steps = runner.total_env_steps
     if steps >= SHORT_RUN_ENV_STEPS:
         return None
     safety = runner.last_stats.get("Safety/safety_rate", float("nan"))

@@ -1,4 +1,5 @@
-"""Training loops: rsl-rl-lib's OnPolicyRunner with safe checkpoints, resume and SASD logging.
+"""Training loops: rsl-rl-lib's OnPolicyRunner with safe checkpoints, resume and SASD logging, budgets
+(``budget``), clean stops on SIGINT/SIGTERM (``stop_signals``) and a guard against NaN and Inf (``finite_guard``).
 
 ``SASDRunner`` is imported lazily: it pulls in rsl-rl-lib, which takes seconds to import, and the command
 line checks its config (and reads checkpoints) before that.

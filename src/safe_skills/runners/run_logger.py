@@ -18,17 +18,19 @@ class RunLogger(Logger):
     - Iteration ``k`` is the ``k``-th finished one: TensorBoard steps, the console block and checkpoint
       names count from 1, so ``model_20.pt`` holds 20 iterations and sits at step 20.
     - The library's per-iteration console block (about 20 lines) and its git messages are printed only
-      when ``verbose``; ``on_iteration`` is called with the log arguments after each iteration.
+      when ``verbose``; ``on_iteration`` is called with the log arguments after each iteration, and
+      ``between_steps`` after each env step of the rollout (the runner stops there on a signal).
     - An env metric that is NaN at some steps of an iteration (the safety rate before any episode has
       finished) and finite at later ones is averaged over the finite ones; the library's mean would be NaN
       for the whole iteration in which the first episodes finish.
     """
 
     def __init__(self, *args, verbose: bool = False, on_iteration: Callable[[dict], None] | None = None,
-                 **kwargs) -> None:
+                 between_steps: Callable[[], None] | None = None, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.verbose = verbose
         self.on_iteration = on_iteration
+        self.between_steps = between_steps
         self._finished = torch.zeros(3, device=self.device)  # sum of returns, sum of lengths, episodes
 
     def init_logging_writer(self) -> None:
@@ -38,6 +40,8 @@ class RunLogger(Logger):
 
     def process_env_step(self, rewards, dones, extras, intrinsic_rewards=None) -> None:
         """Per-step episode bookkeeping without host synchronisation."""
+        if self.between_steps is not None:
+            self.between_steps()
         if self.writer is None:
             return
         if "episode" in extras:

@@ -1,18 +1,31 @@
-"""rsl-rl-lib's OnPolicyRunner for SASD: atomic safe checkpoints, exact resume, Ctrl-C saving, SASD scalars."""
+"""rsl-rl-lib's OnPolicyRunner for SASD: atomic safe checkpoints, exact resume, clean stops, SASD scalars."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
+import time
 from pathlib import Path
 
 import torch
 
 from rsl_rl.runners import OnPolicyRunner
+from safe_skills.runners.budget import ITERATIONS, MINUTES, TrainingBudget
 from safe_skills.runners.checkpoints import (check_fingerprint, load_checkpoint, point_latest, prune_checkpoints,
                                              save_checkpoint)
-from safe_skills.runners.progress import Field, TrainingProgress, format_number, hidden_output
+from safe_skills.runners.finite_guard import FiniteGuard, NanInjection, NonFiniteError, nonfinite_entries
+from safe_skills.runners.progress import Field, TrainingProgress, format_duration, format_number, hidden_output
 from safe_skills.runners.run_logger import RunLogger
+from safe_skills.runners.stop_signals import STOP, RunStopped
+
+
+class BudgetReached(Exception):  # noqa: N818 - not an error: how the learning loop is left at a budget
+    """Raised after the iteration at which a budget ran out (its checkpoint saved), to leave rsl-rl-lib's loop."""
+
+    def __init__(self, key: str) -> None:
+        super().__init__(key)
+        self.key = key
 
 
 class SASDRunner(OnPolicyRunner):
@@ -26,6 +39,12 @@ class SASDRunner(OnPolicyRunner):
     a fingerprint of the settings that must match on resume, the resolved run config and the model
     settings (so `safe-skills eval` and `safe-skills hrl` can rebuild the skill policy).
 
+    The run ends at the first of its ``budget``'s limits (:class:`TrainingBudget`: iterations, env steps,
+    minutes), checked after each iteration, with the checkpoint of a normal end. A SIGINT or SIGTERM (see
+    :mod:`~safe_skills.runners.stop_signals`) ends it after the current env step of the rollout or after the
+    current update, with ``checkpoints/interrupted.pt``. A NaN or Inf in the rollout, the losses, lambda or the
+    networks ends it with :class:`NonFiniteError` and writes nothing (:class:`FiniteGuard`).
+
     The console shows one progress line (see :class:`TrainingProgress`); rsl-rl-lib's own block per
     iteration and its model dumps only when ``verbose``.
     """
@@ -34,7 +53,7 @@ class SASDRunner(OnPolicyRunner):
 
     def __init__(self, env, train_cfg: dict, run_dir: Path, device: str, fingerprint: dict, skill_sampler=None,
                  run_config: dict | None = None, verbose: bool = False, summary_every: int | None = None,
-                 keep_checkpoints: int | None = None):
+                 keep_checkpoints: int | None = None, budget: TrainingBudget | None = None):
         self.run_dir = Path(run_dir)
         self.fingerprint = fingerprint
         self.run_config = run_config or {}
@@ -44,7 +63,11 @@ class SASDRunner(OnPolicyRunner):
         self.summary_every = summary_every
         self.keep_checkpoints = keep_checkpoints
         self.completed_iterations = 0
-        self._total_iterations = 0
+        self._total_iterations: int | None = 0
+        self.budget = budget
+        self._budget = budget  # the one the current learn() call goes by
+        self.stopped_by: str | None = None  # the budget key reached at the last finished iteration
+        self.env_steps_before = 0  # env steps of the iterations a resumed checkpoint had
         self._saved_iteration: int | None = None
         self._learning = False
         self.progress: TrainingProgress | None = None
@@ -52,14 +75,19 @@ class SASDRunner(OnPolicyRunner):
         self.last_checkpoint: Path | None = None
         self.interrupted_checkpoint: Path | None = None
         self.env_steps_this_run = 0
+        self.resumed_from: str | None = None
         with hidden_output(not self.verbose):  # the library prints observation sets and model dumps
             super().__init__(env, train_cfg, log_dir=str(self.run_dir), device=device)
         self.logger = RunLogger(
             log_dir=str(self.run_dir), cfg=self.cfg, env_cfg=self.env.cfg, num_envs=self.env.num_envs,
             is_distributed=self.is_distributed, gpu_world_size=self.gpu_world_size,
             gpu_global_rank=self.gpu_global_rank, device=self.device, verbose=self.verbose,
-            on_iteration=self._after_iteration,
+            on_iteration=self._after_iteration, between_steps=STOP.raise_if_requested,
         )
+        self.finite_guard = FiniteGuard(self.alg)
+        self.nan_injection = NanInjection.from_environment(self.alg)
+        self._algorithm_update = self.alg.update
+        self.alg.update = self._checked_update  # rsl-rl-lib's loop calls alg.update(): the guard goes around it
         self.iteration_times: list[tuple[float, float]] = []  # (collect, learn) seconds per iteration
         self.history: list[dict[str, float]] = []  # per finished iteration: env steps, safety rate, SASD/* stats
 
@@ -72,26 +100,88 @@ class SASDRunner(OnPolicyRunner):
                 * self.gpu_world_size)
 
     @property
-    def total_iterations(self) -> int:
-        """The iteration count the current (or last) :meth:`learn` call trains to."""
+    def total_iterations(self) -> int | None:
+        """The iteration count the current (or last) :meth:`learn` call trains to at most (None: a time budget only)."""
         return self._total_iterations
 
-    def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = True) -> None:
-        """Train for ``num_learning_iterations`` more iterations; Ctrl-C saves ``interrupted.pt``, then re-raises."""
-        self._total_iterations = self.completed_iterations + num_learning_iterations
+    @property
+    def total_env_steps(self) -> int:
+        """Env steps of every finished iteration, a resumed checkpoint's included."""
+        return self.env_steps_before + self.env_steps_this_run
+
+    def learn(self, num_learning_iterations: int | None, init_at_random_ep_len: bool = True) -> None:
+        """Train for ``num_learning_iterations`` more iterations (None: until the budget ends the run), or fewer
+        when the budget's env steps or minutes run out first (a count given replaces its ``max_iterations``).
+        A SIGINT or SIGTERM saves ``interrupted.pt``, then raises :class:`RunStopped`; a NaN or Inf raises
+        :class:`NonFiniteError` saying which checkpoint is the last good one."""
+        limits = [self.completed_iterations + num_learning_iterations] if num_learning_iterations is not None else []
+        key = None
+        self._budget = self.budget
+        if self.budget is not None and num_learning_iterations is not None:  # the count asked for replaces it
+            self._budget = dataclasses.replace(self.budget, max_iterations=None)
+        if self._budget is not None:
+            limit = self._budget.iteration_limit(self.completed_iterations, self.total_env_steps,
+                                                 self.env_steps_per_iteration)
+            if limit is not None:
+                limits.append(limit[0])
+                key = limit[1]
+        deadline = self._budget.deadline if self._budget is not None else None
+        if not limits and deadline is None:
+            raise ValueError("learn(None) needs a budget that ends the run")
+        self._total_iterations = min(limits) if limits else None
+        self.stopped_by = None
         self.progress = TrainingProgress(self.tag, self.completed_iterations, self._total_iterations,
-                                         self.summary_every, live=False if self.verbose else None)
+                                         self.summary_every, live=False if self.verbose else None,
+                                         deadline=deadline, total_key=key)
+        more = (self._total_iterations - self.completed_iterations if self._total_iterations is not None
+                else 10**12)  # a time budget alone: rsl-rl-lib's loop runs until it is left
         self._learning = True
         try:
-            super().learn(num_learning_iterations, init_at_random_ep_len=init_at_random_ep_len)
-        except KeyboardInterrupt:
+            with STOP.deferred():
+                super().learn(more, init_at_random_ep_len=init_at_random_ep_len)
+        except BudgetReached:
+            self.logger.stop_logging_writer()  # rsl-rl-lib's loop marked the writer aborted: it ended as planned
+        except RunStopped as stop:
             self.progress.close()
-            if self.is_main_rank and self.completed_iterations > 0:
+            if self.is_main_rank and self.completed_iterations > 0 and not stop.forced:
                 self.interrupted_checkpoint = self.save_named("interrupted.pt")
             raise
+        except NonFiniteError as err:
+            self.progress.close()
+            raise NonFiniteError(f"{err}: the run stopped; {self._last_good_checkpoint()}") from None
         finally:
             self._learning = False
             self.progress.close()
+
+    def _last_good_checkpoint(self) -> str:
+        """Where the last good state is, for the message of a diverged run."""
+        from safe_skills.commands.report import shown_path
+
+        if self.last_checkpoint is not None:
+            latest = self.last_checkpoint.with_name("latest.pt")
+            return (f"the last good checkpoint, {shown_path(latest)} (iteration {self._saved_iteration}), is kept "
+                    f"and nothing non-finite was written")
+        if self.resumed_from is not None:
+            return f"nothing was written; the last good checkpoint is the one resumed from, {self.resumed_from}"
+        return (f"nothing was written (no checkpoint yet: one is written every train.save_interval = "
+                f"{self.cfg['save_interval']} iterations)")
+
+    def _checked_update(self) -> dict:
+        """The algorithm's update between the checks of :class:`FiniteGuard` (and the tests' NaN injection)."""
+        iteration = self.completed_iterations + 1
+        if self.nan_injection is not None:
+            self.nan_injection.before_update(iteration, self.alg)
+        self.finite_guard.check_rollout(iteration)
+        try:
+            losses = self._algorithm_update()
+        except (RuntimeError, ValueError) as err:  # torch failing on values that went NaN during the update
+            self.finite_guard.check_networks(f"in the update of iteration {iteration} (torch stopped on them: "
+                                             f"{str(err).splitlines()[0] if str(err) else type(err).__name__})")
+            raise
+        if self.nan_injection is not None:
+            self.nan_injection.after_update(iteration, self.alg, losses)
+        self.finite_guard.check_update(iteration, losses)
+        return losses
 
     def _configure_multi_gpu(self) -> None:
         """rsl-rl-lib's multi-GPU set-up (NCCL, one GPU per rank); on the CPU, the same through gloo."""
@@ -116,29 +206,49 @@ class SASDRunner(OnPolicyRunner):
     # once per iteration (called by the logger)
 
     def _after_iteration(self, log: dict) -> None:
-        """Count the iteration, log SASD's scalars, update the progress line, save on schedule."""
+        """Count the iteration, log SASD's scalars, update the progress line, save on schedule; then stop when a
+        signal came (:class:`RunStopped`) or a budget ran out (:class:`BudgetReached`)."""
         self.completed_iterations = log["it"] + 1
         self.iteration_times.append((log["collect_time"], log["learn_time"]))
         steps = self.env_steps_per_iteration
         self.env_steps_this_run += steps
-        if not self.is_main_rank:
-            return
         k = self.completed_iterations
+        reached = self._budget.reached(k, self.total_env_steps, steps) if self._budget is not None else None
+        self.stopped_by = reached
+        planned_end = self._total_iterations is not None and k >= self._total_iterations
+        if self.is_main_rank:
+            self._report_iteration(k, log, last=planned_end or reached is not None)
+            if k % self.cfg["save_interval"] == 0 or planned_end or reached is not None:
+                self.save_named(f"model_{k}.pt")
+        STOP.raise_if_requested()
+        if reached is not None and reached != ITERATIONS and self.is_main_rank:
+            print(f"{self.tag} {self._budget.setting(reached)} reached after iteration {k} "
+                  f"({self._budget_detail(reached)}): the run ends here", flush=True)
+        if reached is not None and not planned_end:  # a time budget: rsl-rl-lib's loop would go on
+            raise BudgetReached(reached)
+
+    def _budget_detail(self, key: str) -> str:
+        if key == MINUTES:
+            return f"{format_duration(time.perf_counter() - self._budget.started_at)} since the command started"
+        return (f"{self.total_env_steps:,} env steps; one more iteration of {self.env_steps_per_iteration:,} would "
+                "pass it")
+
+    def _report_iteration(self, k: int, log: dict, last: bool) -> None:
+        """TensorBoard scalars, the history and the progress line of finished iteration ``k``."""
+        steps = self.env_steps_per_iteration
         stats = dict(getattr(self.alg, "iteration_stats", {}))
         sps = steps / max(log["collect_time"] + log["learn_time"], 1e-9)
         writer = self.logger.writer
         if writer is not None:
             for key, value in stats.items():
                 writer.add_scalar(key, value, k)
-            writer.add_scalar("Perf/env_steps", steps * k, k)
+            writer.add_scalar("Perf/env_steps", self.total_env_steps, k)
             writer.add_scalar("Perf/env_steps_per_second", sps, k)
         self.last_stats = {**stats, **{key: float(v) for key, v in self.env_safety_stats().items()}}
-        self.history.append({"iteration": k, "env_steps": steps * k, **self.last_stats})
+        self.history.append({"iteration": k, "env_steps": self.total_env_steps, **self.last_stats})
         if self.progress is not None:
-            self.progress.update(k, steps * k, sps, self.progress_fields(stats, short=True),
-                                 self.progress_fields(stats, short=False))
-        if k % self.cfg["save_interval"] == 0 or k >= self._total_iterations:
-            self.save_named(f"model_{k}.pt")
+            self.progress.update(k, self.total_env_steps, sps, self.progress_fields(stats, short=True),
+                                 self.progress_fields(stats, short=False), last=last)
 
     def progress_fields(self, stats: dict, short: bool) -> list[Field]:
         """(label, value) pairs shown after each iteration: safety rate, discovery reward and lambda on the
@@ -185,6 +295,7 @@ class SASDRunner(OnPolicyRunner):
         """Write ``checkpoints/<name>`` atomically, point ``latest.pt`` at it, prune old ones; returns the path."""
         payload = self.alg.save()
         payload["iter"] = self.completed_iterations
+        payload["env_steps"] = self.total_env_steps
         payload["fingerprint"] = self.fingerprint
         payload["infos"] = infos or {}
         payload["run_config"] = self.run_config  # the resolved Hydra config: eval/hrl rebuild env and models
@@ -192,6 +303,11 @@ class SASDRunner(OnPolicyRunner):
         if self.skill_sampler is not None:
             payload["skill_sampler"] = self.skill_sampler.state_dict()
         path = self.run_dir / "checkpoints" / name
+        poisoned = nonfinite_entries(payload)
+        if poisoned:
+            listed = ", ".join(poisoned[:3]) + (f" and {len(poisoned) - 3} more" if len(poisoned) > 3 else "")
+            raise NonFiniteError(f"non-finite values in {listed} at iteration {self.completed_iterations} "
+                                 f"({name} not written)")
         save_checkpoint(payload, path)
         point_latest(path)
         prune_checkpoints(path.parent, self.keep_checkpoints)
@@ -205,6 +321,9 @@ class SASDRunner(OnPolicyRunner):
         check_fingerprint(payload, self.fingerprint, path)
         self.alg.load(payload, load_cfg, strict)
         self.completed_iterations = int(payload["iter"])
+        self.env_steps_before = int(payload.get("env_steps", self.completed_iterations * self.env_steps_per_iteration))
+        self.env_steps_this_run = 0
+        self.resumed_from = str(path)
         self.current_learning_iteration = self.completed_iterations
         self._saved_iteration = self.completed_iterations
         sampler_state = payload.get("skill_sampler")
