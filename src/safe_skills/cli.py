@@ -63,7 +63,10 @@ def _task(command: str):
         hydra_cfg = HydraConfig.get()
         run_dir = Path(hydra_cfg.runtime.output_dir)
         if str(hydra_cfg.mode) == "RunMode.MULTIRUN":
+            from safe_skills.runners.budget import mark_command_start
+
             _state["sweep_dir"] = Path(hydra_cfg.sweep.dir)
+            mark_command_start()  # train.max_minutes counts per job of a sweep
         fresh = not holds_results(run_dir)
         quiet_third_party_logging()
         code, message = 0, ""

@@ -2,7 +2,8 @@
 
 ``train.max_iterations`` and ``train.max_env_steps`` count the whole run, a resumed part included (a resume goes
 on up to them); ``train.max_minutes`` counts the wall-clock time of this command, from its start (set-up
-included), so that a run under a scheduler's time limit knows when to stop. Budgets are checked when an
+included; in a ``-m`` sweep, from the start of each job), so that a run under a scheduler's time limit knows
+when to stop. Budgets are checked when an
 iteration has finished: an env-step budget allows as many whole iterations as fit in it, never more; a time
 budget ends the run with the first iteration that finishes after it (at least one iteration runs).
 """

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import signal
 import time
 from pathlib import Path
 
@@ -42,7 +43,8 @@ class SASDRunner(OnPolicyRunner):
     The run ends at the first of its ``budget``'s limits (:class:`TrainingBudget`: iterations, env steps,
     minutes), checked after each iteration, with the checkpoint of a normal end. A SIGINT or SIGTERM (see
     :mod:`~safe_skills.runners.stop_signals`) ends it after the current env step of the rollout or after the
-    current update, with ``checkpoints/interrupted.pt``. A NaN or Inf in the rollout, the losses, lambda or the
+    current update (under torchrun: at the end of the iteration, on every rank), with
+    ``checkpoints/interrupted.pt``. A NaN or Inf in the rollout, the losses, lambda or the
     networks ends it with :class:`NonFiniteError` and writes nothing (:class:`FiniteGuard`).
 
     The console shows one progress line (see :class:`TrainingProgress`); rsl-rl-lib's own block per
@@ -82,7 +84,8 @@ class SASDRunner(OnPolicyRunner):
             log_dir=str(self.run_dir), cfg=self.cfg, env_cfg=self.env.cfg, num_envs=self.env.num_envs,
             is_distributed=self.is_distributed, gpu_world_size=self.gpu_world_size,
             gpu_global_rank=self.gpu_global_rank, device=self.device, verbose=self.verbose,
-            on_iteration=self._after_iteration, between_steps=STOP.raise_if_requested,
+            on_iteration=self._after_iteration,
+            between_steps=STOP.safe_point if self.is_distributed else STOP.raise_if_requested,
         )
         self.finite_guard = FiniteGuard(self.alg)
         self.nan_injection = NanInjection.from_environment(self.alg)
@@ -214,18 +217,32 @@ class SASDRunner(OnPolicyRunner):
         self.env_steps_this_run += steps
         k = self.completed_iterations
         reached = self._budget.reached(k, self.total_env_steps, steps) if self._budget is not None else None
+        signalled, out_of_time = self._on_any_rank([STOP.requested is not None, reached == MINUTES])
+        if out_of_time and reached is None:  # another rank's clock passed the deadline first
+            reached = MINUTES
         self.stopped_by = reached
         planned_end = self._total_iterations is not None and k >= self._total_iterations
         if self.is_main_rank:
             self._report_iteration(k, log, last=planned_end or reached is not None)
             if k % self.cfg["save_interval"] == 0 or planned_end or reached is not None:
                 self.save_named(f"model_{k}.pt")
-        STOP.raise_if_requested()
+        STOP.safe_point()
+        if signalled:
+            STOP.raise_requested(signal.SIGTERM)
         if reached is not None and reached != ITERATIONS and self.is_main_rank:
             print(f"{self.tag} {self._budget.setting(reached)} reached after iteration {k} "
                   f"({self._budget_detail(reached)}): the run ends here", flush=True)
         if reached is not None and not planned_end:  # a time budget: rsl-rl-lib's loop would go on
             raise BudgetReached(reached)
+
+    def _on_any_rank(self, flags: list[bool]) -> list[bool]:
+        """Whether each flag is set on any rank: one all-reduce in a torchrun job, so that all ranks stop at the
+        same iteration; the flags as they are in a single process."""
+        if not self.is_distributed:
+            return flags
+        combined = torch.tensor([int(flag) for flag in flags], dtype=torch.int32, device=self.device)
+        torch.distributed.all_reduce(combined, op=torch.distributed.ReduceOp.MAX)
+        return [bool(value) for value in combined.tolist()]
 
     def _budget_detail(self, key: str) -> str:
         if key == MINUTES:

@@ -10,7 +10,8 @@ KeyboardInterrupt. Inside one (:meth:`StopSignals.deferred`) it only notes the s
 that the state it then saves (``interrupted.pt``) is the one after the last whole update, never one half-way
 through it. Until the loop's first call of it (the first env step, which may compile Warp kernels for a
 minute or capture CUDA graphs) nothing has changed yet, and a signal still stops at once. A second signal
-during the wait stops at once, without saving.
+during the wait stops at once, without saving. In a torchrun job the ranks stop together at an iteration
+boundary (the runner combines their flags there), never one in its rollout while another waits in an update.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import signal
 import sys
 import threading
 from collections.abc import Iterator
+from typing import NoReturn
 
 HANDLED = (signal.SIGINT, signal.SIGTERM)
 
@@ -101,12 +103,20 @@ class StopSignals:
             self._deferring -= 1
             self._armed = False
 
+    def safe_point(self) -> None:
+        """The training loop is at a point where its state is whole: from now on a signal may wait for the next."""
+        self._armed = self._deferring > 0
+
     def raise_if_requested(self) -> None:
         """A safe point of the training loop: raise :class:`RunStopped` when a signal was noted."""
-        self._armed = self._deferring > 0
+        self.safe_point()
         if self.requested is not None:
-            signum, self.requested = self.requested, None
-            raise RunStopped(signum)
+            self.raise_requested(self.requested)
+
+    def raise_requested(self, default: int) -> NoReturn:
+        """Raise :class:`RunStopped` for the signal noted here, else for ``default`` (one noted by another rank)."""
+        signum, self.requested = self.requested or default, None
+        raise RunStopped(signum)
 
 
 def _tell(text: str) -> None:
