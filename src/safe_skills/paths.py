@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shlex
 from pathlib import Path
 
 
@@ -14,3 +15,13 @@ def config_dir() -> Path:
     if checkout.is_dir():
         return checkout
     raise FileNotFoundError(f"no Hydra config directory found at {packaged} or {checkout}")
+
+
+def shown_path(path: Path | str) -> str:
+    """``path`` as a user would type it: relative to the current directory when inside it, quoted if needed."""
+    path = Path(path)
+    try:
+        text = str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        text = str(path)
+    return shlex.quote(text)

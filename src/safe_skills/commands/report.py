@@ -8,19 +8,10 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from safe_skills.config_utils import require
+from safe_skills.paths import shown_path  # noqa: F401  (re-exported: the commands import it from here)
 from safe_skills.runners.progress import format_duration
 
 CHECKPOINT_CONTENTS = "networks and their optimiser states for resume, lambda, normalisers, run config"
-
-
-def shown_path(path: Path | str) -> str:
-    """``path`` as a user would type it: relative to the current directory when inside it, quoted if needed."""
-    path = Path(path)
-    try:
-        text = str(path.resolve().relative_to(Path.cwd().resolve()))
-    except ValueError:
-        text = str(path)
-    return shlex.quote(text)
 
 
 def check_log_settings(cfg: DictConfig) -> None:

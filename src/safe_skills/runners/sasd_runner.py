@@ -158,7 +158,7 @@ class SASDRunner(OnPolicyRunner):
 
     def _last_good_checkpoint(self) -> str:
         """Where the last good state is, for the message of a diverged run."""
-        from safe_skills.commands.report import shown_path
+        from safe_skills.paths import shown_path
 
         if self.last_checkpoint is not None:
             latest = self.last_checkpoint.with_name("latest.pt")
