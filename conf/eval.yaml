@@ -25,12 +25,27 @@ eval:
     num_skills: 8     # box paths drawn in box_trajectories.png
   goal:
     enabled: true
-    replan_every: [1, 5]     # re-choose z = normalise(phi(g) - phi(s)) every this many steps: one value or a list (null: n_train)
+    method: learned          # how z is chosen: learned (a forward model of the skills' outcomes, below) or metra (z = normalise(phi(g) - phi(s)))
+    replan_every: [1, 5]     # re-choose z every this many steps: one value or a list (null: n_train)
     horizon: null            # control steps to reach a goal (null: the longest horizon, horizon_factor x T_train)
     position_range: 0.15     # goal x, y uniform within +-this of the box's start (m), on the table
     yaw_range: 3.141592653589793  # goal yaw uniform within +-this (rad)
     position_tolerance: 0.05 # success: final box position within this of the goal (m)
     rotation_tolerance: 0.35 # pose success also needs the final rotation within this of the goal (rad)
+    learned:                 # method=learned: f(s, z) -> the box's x, y, yaw change after h steps of z (and the state after the last h), fitted on the skills' own outcomes
+      steps: null            # control steps recorded per world (env.num_envs worlds) for the data, and per practice round (null: eval.goal.horizon)
+      durations: [1, 50]     # each recorded prior skill is held for a uniform random number of steps in [low, high]
+      horizons: [1, 2, 4, 8, 16, 25]  # f predicts the change after each of these many steps; a candidate's cost is its time-averaged predicted distance to the goal
+      candidates: 64         # fresh skills from the unit sphere scored at every re-plan, besides the skill in use
+      plan_depth: 2          # 1: score single skills (greedy); 2: score pairs of skills held horizons[-1] steps each, the second from the predicted state
+      later_candidates: 32   # plan_depth 2: second skills scored after each first one
+      practice_rounds: 1     # then follow practice goals (other draws) with the map this many times, adding what it recorded, and fit again
+      practice_replan_every: 5
+      hidden_dims: [256, 256]
+      epochs: 60
+      batch_size: 512
+      learning_rate: 0.001
+      validation_share: 0.1  # share of the recorded worlds held out for the fit's report (R^2 per horizon)
   calibration:         # the safety critic's predicted failure probability against the measured one (docs/eval.md)
     enabled: true
     actions: [sampled, mean]  # sampled: the training policy, on which the critic is trained; mean: the skills as deployed

@@ -64,7 +64,7 @@ def test_eval_writes_eval_json_and_plots(skill_checkpoint, tmp_path):
     out = tmp_path / "eval"
     proc = run_cli("eval", f"checkpoint={skill_checkpoint}", "env.num_envs=8", "device=cpu",
                    "eval.steps_per_skill=[5,10,30]", "eval.render.steps=6", "eval.render.num_skills=2",
-                   f"hydra.run.dir={out}", cwd=tmp_path)
+                   "eval.goal.method=metra", f"hydra.run.dir={out}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads((out / "eval.json").read_text())
     assert set(result["safety_rate_per_n"]) == {"5", "10", "30"}
@@ -85,6 +85,8 @@ def test_eval_writes_eval_json_and_plots(skill_checkpoint, tmp_path):
     goal = result["goal_following"]
     assert 0.0 <= goal["pose_success_rate"] <= goal["position_success_rate"] <= 1.0
     assert goal["mean_start_position_error_m"] > 0.0
+    assert [g["method"] for g in result["goal_following_runs"]] == ["metra"] * 4 and "goal_to_skill_fit" not in result
+    assert "z = normalise(phi(g) - phi(s)) re-planned every 1 steps" in proc.stdout
     calibration = result["calibration"]
     assert [c["stochastic"] for c in calibration] == [True, False]
     for c in calibration:
@@ -98,6 +100,54 @@ def test_eval_writes_eval_json_and_plots(skill_checkpoint, tmp_path):
         assert (out / name).stat().st_size > 1000, name
         assert name in result["files"]
     assert "safety@T_train" in proc.stdout
+
+
+def test_eval_follows_goals_with_the_learned_goal_to_skill_map(skill_checkpoint, tmp_path):
+    # tiny scale: 8 worlds x 20 steps of prior skills and one practice round, pairs of skills of 4 steps each
+    out = tmp_path / "learned"
+    proc = run_cli("eval", f"checkpoint={skill_checkpoint}", "env.num_envs=8", "device=cpu", "eval.steps_per_skill=[10]",
+                   "eval.render.enabled=false", "eval.calibration.enabled=false", "eval.goal.method=learned",
+                   "eval.goal.horizon=12", "eval.goal.replan_every=[1,4]", "eval.goal.learned.steps=20",
+                   "eval.goal.learned.horizons=[1,2,4]", "eval.goal.learned.durations=[1,6]",
+                   "eval.goal.learned.candidates=8", "eval.goal.learned.later_candidates=4",
+                   "eval.goal.learned.practice_rounds=1", "eval.goal.learned.epochs=3",
+                   "eval.goal.learned.hidden_dims=[32]", f"hydra.run.dir={out}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = json.loads((out / "eval.json").read_text())
+    runs = result["goal_following_runs"]
+    assert [(g["kind"], g["method"], g["replan_every"], g["horizon"]) for g in runs] == [
+        ("position", "learned", 1, 12), ("position", "learned", 4, 12), ("pose", "learned", 1, 12),
+        ("pose", "learned", 4, 12)]
+    for g in runs:
+        assert 0.0 <= g["pose_success_rate"] <= g["position_success_rate"] <= 1.0
+        assert 0.0 <= g["safety_rate"] <= 1.0 and g["mean_final_position_error_m"] >= 0.0
+    fit = result["goal_to_skill_fit"]
+    assert fit["record_steps_per_world"] == 20 and fit["practice_rounds"] == 1 and fit["plan_depth"] == 2
+    # two recordings of 8 worlds x 20 steps, a sample per step whose first step was clean (this scene rarely faults)
+    assert 250 <= fit["num_samples"] <= 2 * 8 * 20
+    assert len(fit["validation_r2"]) == 3 and all(len(row) == 3 for row in fit["validation_r2"])
+    assert "[eval] goal-to-skill map:" in proc.stdout
+    assert "z from the learned goal-to-skill map re-planned every 4 steps" in proc.stdout
+    assert "goal following (position goals, learned, re-planned every 1 steps)" in proc.stdout
+
+
+def test_testbed_eval_follows_reach_goals_with_the_learned_map(tmp_path):
+    skills = tmp_path / "skills"
+    proc = run_cli("train", "env=pointmass", "+experiment=sasd_eps005", "env.num_envs=32", "device=cpu",
+                   "train.max_iterations=1", f"hydra.run.dir={skills}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = tmp_path / "eval"
+    proc = run_cli("eval", f"checkpoint={skills}", "env.num_envs=32", "device=cpu", "eval.goal.method=learned",
+                   "eval.goal.learned.steps=30", "eval.goal.learned.epochs=3", "eval.goal.learned.candidates=8",
+                   "eval.goal.learned.later_candidates=4", "eval.goal.learned.hidden_dims=[32]",
+                   f"hydra.run.dir={out}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = json.loads((out / "eval.json").read_text())
+    assert [(g["method"], g["replan_every"]) for g in result["goal_following"]] == [("learned", 1), ("learned", 30)]
+    assert all(0.0 <= g["success_rate"] <= 1.0 and 0.0 <= g["safety_rate"] <= 1.0 for g in result["goal_following"])
+    fit = result["goal_to_skill_fit"]
+    assert fit["record_steps_per_world"] == 30 and fit["num_samples"] == 2 * 32 * 30  # the testbed never faults
+    assert "goal following (reach goals, z from the learned goal-to-skill map re-planned every 30 steps" in proc.stdout
 
 
 def test_measured_failure_returns_of_hand_made_worlds():
@@ -145,3 +195,10 @@ def test_eval_bad_input_gives_clear_errors(skill_checkpoint, tmp_path):
     proc = run_cli("eval", f"checkpoint={skill_checkpoint}", "device=cpu", "eval.steps_per_skill=[0,10]",
                    f"hydra.run.dir={tmp_path / 'd'}", cwd=tmp_path)
     assert proc.returncode == 2 and "eval.steps_per_skill" in proc.stderr
+    proc = run_cli("eval", f"checkpoint={skill_checkpoint}", "device=cpu", "eval.goal.method=inverse",
+                   f"hydra.run.dir={tmp_path / 'e'}", cwd=tmp_path)
+    assert proc.returncode == 2 and "eval.goal.method='inverse' is not allowed: expected metra or learned" in proc.stderr
+    proc = run_cli("eval", f"checkpoint={skill_checkpoint}", "device=cpu", "eval.goal.learned.plan_depth=3",
+                   f"hydra.run.dir={tmp_path / 'f'}", cwd=tmp_path)
+    assert proc.returncode == 2 and "eval.goal.learned.plan_depth=3 is not allowed: expected 1 or 2" in proc.stderr
+    assert "Traceback" not in proc.stderr

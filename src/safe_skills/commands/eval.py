@@ -111,10 +111,13 @@ def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
 
 def _evaluate_testbed(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, out: Path) -> dict:
     """A point-mass checkpoint: safety of composed skills and coverage (``evaluation.testbed``), to eval.json."""
+    from safe_skills.evaluation.goal_following import method_phrase
+    from safe_skills.evaluation.repertoire import goal_to_skill_cfg
     from safe_skills.evaluation.testbed import evaluate_testbed
 
+    method = str(cfg.eval.goal.get("method", "metra"))
     result = evaluate_testbed(ckpt.path, num_envs=int(cfg.env.num_envs or 1024), seed=int(cfg.seed) + 1000,
-                              device=device)
+                              device=device, goal_method=method, goal_to_skill=goal_to_skill_cfg(cfg.eval.goal))
     result["testbed"] = True
     (out / "eval.json").write_text(json.dumps(result, indent=1))
     if result["calibration"]:
@@ -127,7 +130,12 @@ def _evaluate_testbed(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, out: 
     print(f"[eval] {result['label']} on the point-mass testbed: safety rate {result['safety_rate']:.3f} (mean actions), "
           f"{result['safety_rate_stochastic']:.3f} (sampled); coverage {result['coverage']} cells of "
           f"{result['cell_size']} m over {result['coverage_skills']} skills; {result['mean_skill_distance']:.2f} m per "
-          f"skill\n[eval] wrote {out / 'eval.json'}", flush=True)
+          f"skill", flush=True)
+    for g in result["goal_following"]:
+        print(f"[eval] goal following (reach goals, {method_phrase(g['method'])} re-planned every "
+              f"{g['replan_every']} steps, {g['horizon']} steps): success {g['success_rate']:.3f}, median final error "
+              f"{g['median_final_error_m']:.3f} m, safety rate {g['safety_rate']:.3f}", flush=True)
+    print(f"[eval] wrote {out / 'eval.json'}", flush=True)
     return result
 
 
@@ -147,6 +155,12 @@ def _validate(cfg: DictConfig) -> None:
     replan = list(replan) if OmegaConf.is_list(replan) else [replan]
     require(len(replan) > 0 and all(k is None or (isinstance(k, int) and k >= 1) for k in replan),
             "eval.goal.replan_every", replan, "an integer >= 1, null (n_train) or a non-empty list of them")
+    from safe_skills.evaluation.goal_following import GOAL_METHODS
+    from safe_skills.evaluation.repertoire import goal_to_skill_cfg
+
+    method = e.goal.get("method", "metra")
+    require(method in GOAL_METHODS, "eval.goal.method", method, " or ".join(GOAL_METHODS))
+    goal_to_skill_cfg(e.goal)
     horizon = e.goal.get("horizon")
     require(horizon is None or (isinstance(horizon, int) and horizon >= 1), "eval.goal.horizon", horizon,
             "an integer >= 1 or null")

@@ -16,6 +16,7 @@ def comparison_rows(results: list[dict]) -> list[dict]:
         "safety_rate_at_longest_horizon": r["safety_rate_over_horizon"][str(r["constraints_reported_at_n"])][-1],
         "coverage_cells_3d": r["coverage"]["cells_3d"], "coverage_cells_xy": r["coverage"]["cells_xy"],
         "goal_position_success": r.get("goal_following", {}).get("position_success_rate"),
+        "goal_method": r.get("goal_following", {}).get("method"),
         "constraint_violation_rate": r["constraint_violation_rate"],
         "calibration": [{k: c[k] for k in ("stochastic", "mean_predicted", "mean_measured", "expected_calibration_error")}
                         for c in r.get("calibration", [])],
@@ -30,9 +31,10 @@ def comparison_table(rows: list[dict]) -> list[str]:
     lines = [header, "|" + "---|" * (len(ns) + 5)]
     for row in rows:
         cells = " | ".join(f"{row['safety_rate_per_n'].get(n, float('nan')):.3f}" for n in ns)
-        goal = row["goal_position_success"]
+        goal, method = row["goal_position_success"], row.get("goal_method")
+        goal_cell = "-" if goal is None else f"{goal:.3f}" + (f" ({method})" if method else "")
         lines.append(f"| {row['label']} | {cells} | {row['safety_rate_at_longest_horizon']:.3f} | "
-                     f"{row['coverage_cells_3d']} | {'-' if goal is None else f'{goal:.3f}'} | {_calibration_cell(row)} |")
+                     f"{row['coverage_cells_3d']} | {goal_cell} | {_calibration_cell(row)} |")
     return lines
 
 

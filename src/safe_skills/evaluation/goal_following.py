@@ -1,8 +1,12 @@
-"""Zero-shot goal following with frozen skills: z = normalise(phi(g) - phi(s)), re-planned every few steps.
+"""Zero-shot goal following with frozen skills, the skill re-chosen every few steps by one of two methods.
 
-LSD's reward (phi(s') - phi(s))^T z makes a skill z move phi along z, so the skill that heads from s toward a
-goal state g is the direction from phi(s) to phi(g) (METRA's zero-shot rule). It is re-chosen every
-``replan_every`` control steps from the state reached. Two kinds of goal on the box scene:
+- ``metra``: LSD's reward (phi(s') - phi(s))^T z makes a skill z move phi along z, so the skill that heads from s
+  toward a goal state g is z = normalise(phi(g) - phi(s)) (METRA's zero-shot rule);
+- ``learned``: a forward model of the skills' outcomes chooses, among candidate skills, the one whose predicted
+  path brings the box nearest the goal (:mod:`safe_skills.skills.goal_to_skill`).
+
+The skill is re-chosen every ``replan_every`` control steps from the state reached. Two kinds of goal on the box
+scene:
 
 - ``position``: a point on the table; the goal state is [p_g, R(s)], the box where it is now turned, so that phi
   sees only the position still to go (re-read at every re-plan);
@@ -16,18 +20,43 @@ from typing import Any
 import torch
 
 from safe_skills.evaluation.rollouts import run_skill_rollouts
+from safe_skills.evaluation.skill_outcomes import BOX_FEATURES, PracticeGoals
+from safe_skills.skills.goal_to_skill import GoalSkillSelector
 from safe_skills.skills.skill_policy import FrozenSkills
 from safe_skills.tasks.box_tasks import BoxTask, TaskCfg
 
 
+GOAL_METHODS = ("metra", "learned")
+
+
+def method_phrase(method: str) -> str:
+    """How the console names a goal-following method."""
+    return "z = normalise(phi(g) - phi(s))" if method == "metra" else "z from the learned goal-to-skill map"
+
+
+def box_practice_goals(goal_cfg: Any, num_envs: int, device: str | torch.device, *, seed: int) -> PracticeGoals:
+    """Position goals drawn as the measured ones are (other draws: ``seed``), for the learned map's practice."""
+    task = BoxTask(TaskCfg(name="position", position_range=float(goal_cfg.position_range),
+                           position_tolerance=float(goal_cfg.position_tolerance)), num_envs, device, seed=seed)
+
+    def draw(obs) -> torch.Tensor:
+        task.resample(obs["box_pose"])
+        return BOX_FEATURES.read(torch.cat([task.goal[:, :3], obs["box_pose"][:, 3:]], dim=-1))
+
+    scale = torch.tensor([float(goal_cfg.position_tolerance)] * 2 + [0.0], device=device)
+    return PracticeGoals(draw, scale)
+
+
 def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horizon: int, replan_every: int,
-                   stochastic: bool, kind: str = "pose") -> dict:
+                   stochastic: bool, kind: str = "pose", selector: GoalSkillSelector | None = None) -> dict:
     """Success and errors of heading for a box goal per world for ``horizon`` steps, from a reset.
 
     Goals are drawn as the pose task draws them (x, y around the start, yaw; ``goal_cfg`` gives
     ``position_range``, ``yaw_range`` and the tolerances) and scored by its errors; the skill is re-chosen
-    every ``replan_every`` steps. ``kind`` is ``position`` (the goal's rotation is the box's current one) or
-    ``pose``.
+    every ``replan_every`` steps, by METRA's rule, or by ``selector`` (the learned map) when given. ``kind`` is
+    ``position`` (the goal's rotation is the box's current one; the learned map scores the position alone) or
+    ``pose`` (the learned map scores the position in units of the position tolerance plus the yaw in units of the
+    rotation tolerance).
     """
     start = env.reset()["box_pose"].clone()
     n = env.num_envs
@@ -37,19 +66,33 @@ def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horiz
     task.resample(start)
     goal = task.goal.clone()  # [p_g, R_g]: a 12-value box pose
 
-    def choose(box_pose: torch.Tensor, state: torch.Tensor, switch: torch.Tensor) -> torch.Tensor:
+    def metra(box_pose: torch.Tensor, state: torch.Tensor, switch: torch.Tensor) -> torch.Tensor:
         target = goal if kind == "pose" else torch.cat([goal[:, :3], box_pose[:, 3:]], dim=-1)
         return skills.goal_skill(box_pose, target)
 
+    angular = BOX_FEATURES.angular_mask(env.device)
+    goal_features = BOX_FEATURES.read(goal)
+    scale = torch.tensor([float(goal_cfg.position_tolerance)] * 2
+                         + [float(goal_cfg.rotation_tolerance) if kind == "pose" else 0.0], device=env.device)
+    in_use: list[torch.Tensor] = []
+
+    def learned(box_pose: torch.Tensor, state: torch.Tensor, switch: torch.Tensor) -> torch.Tensor:
+        if in_use and not bool(switch.any()):
+            return in_use[0]
+        z = selector.choose(state, BOX_FEATURES.read(box_pose), goal_features, scale, angular,
+                            in_use=in_use[0] if in_use else None, keep=~switch if in_use else None)
+        in_use[:] = [z]
+        return z
+
     rec = run_skill_rollouts(env, skills, replan_every, horizon, seed=seed + 99, stochastic=stochastic,
-                             record_box=True, choose_skill=choose)
+                             record_box=True, choose_skill=metra if selector is None else learned)
     final = torch.cat([rec.box_positions[-1], rec.box_rotations[-1].reshape(n, 9)], dim=-1)
     errors = task.errors(final)
     pos_err, rot_err = errors["position_error"], errors["rotation_error"]
     start_err = task.errors(start)["position_error"]
     pos_ok = pos_err < float(goal_cfg.position_tolerance)
     return {
-        "kind": kind, "num_goals": n, "replan_every": replan_every, "horizon": horizon,
+        "kind": kind, "method": "metra" if selector is None else "learned", "num_goals": n, "replan_every": replan_every, "horizon": horizon,
         "position_tolerance": float(goal_cfg.position_tolerance),
         "rotation_tolerance": float(goal_cfg.rotation_tolerance),
         "position_success_rate": float(pos_ok.float().mean()),

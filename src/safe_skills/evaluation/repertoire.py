@@ -3,6 +3,7 @@ per-constraint rates, coverage, zero-shot goal following and pictures."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -10,9 +11,11 @@ import torch
 
 from safe_skills.evaluation import metrics, plots
 from safe_skills.evaluation.calibration import calibration_line, measure_calibration
-from safe_skills.evaluation.goal_following import goal_following
+from safe_skills.evaluation.goal_following import goal_following, method_phrase
 from safe_skills.evaluation.rollouts import run_skill_rollouts
+from safe_skills.config_utils import from_mapping
 from safe_skills.models.safety_critic import SafetyCritic
+from safe_skills.skills.goal_to_skill import GoalToSkillCfg
 from safe_skills.skills.skill_policy import FrozenSkills
 
 
@@ -71,12 +74,14 @@ def evaluate_repertoire(env, skills: FrozenSkills, eval_cfg: Any, *, t_train: in
     shown = positions[:, : int(e.trajectories.num_skills)].cpu().numpy()
     files.append(plots.plot_box_trajectories(shown, n_train, out / "box_trajectories.png", label).name)
 
-    # 3. zero-shot goal following: z = normalise(phi(g) - phi(s)), re-planned every k steps (each k of the list)
+    # 3. zero-shot goal following: the skill re-chosen every k steps (each k of the list) by eval.goal.method
     if e.goal.enabled:
-        runs = goal_following_runs(env, skills, e.goal, n_train=n_train, horizon=horizon, seed=seed,
-                                   stochastic=stochastic)
+        runs, fit = goal_following_runs(env, skills, e.goal, n_train=n_train, horizon=horizon, seed=seed,
+                                        stochastic=stochastic)
         result["goal_following"] = runs[0]  # position goals, the first re-planning interval
         result["goal_following_runs"] = runs
+        if fit is not None:
+            result["goal_to_skill_fit"] = fit
 
     # 4. the safety critic's predicted failure probability against the measured one
     if e.calibration.enabled and critic is not None:
@@ -126,24 +131,51 @@ def _coverage(env, skills: FrozenSkills, e: Any, *, n_train: int, seed: int, sto
 
 
 def goal_following_runs(env, skills: FrozenSkills, goal_cfg: Any, *, n_train: int, horizon: int, seed: int,
-                        stochastic: bool) -> list[dict]:
+                        stochastic: bool) -> tuple[list[dict], dict | None]:
     """Zero-shot goal following for every re-planning interval of ``goal_cfg.replan_every`` (null: n_train), on
-    position goals, then on pose goals; each for ``goal_cfg.horizon`` steps (null: ``horizon``)."""
+    position goals, then on pose goals; each for ``goal_cfg.horizon`` steps (null: ``horizon``), the skill chosen
+    by ``goal_cfg.method``. For ``learned``, the forward model is first fitted on the skills' outcomes recorded in
+    ``env`` (``goal_cfg.learned``); its fit report is returned beside the runs (else None)."""
     intervals = goal_cfg.replan_every
     intervals = [intervals] if intervals is None or isinstance(intervals, int) else list(intervals)
     intervals = [int(k or n_train) for k in intervals]
     steps = min(int(goal_cfg.get("horizon") or horizon), horizon)
+    method = str(goal_cfg.get("method", "metra"))
+    selector, fit = None, None
+    if method == "learned":
+        from safe_skills.evaluation.goal_following import box_practice_goals
+        from safe_skills.evaluation.skill_outcomes import BOX_FEATURES, learn_goal_to_skill
+
+        learned_cfg = goal_to_skill_cfg(goal_cfg)
+        record_steps = int(learned_cfg.steps or steps)
+        t0 = time.perf_counter()
+        practice = box_practice_goals(goal_cfg, env.num_envs, env.device, seed=seed + 7919)
+        selector, report = learn_goal_to_skill(env, skills, BOX_FEATURES, learned_cfg, steps=record_steps,
+                                               seed=seed + 31, stochastic=stochastic, practice=practice)
+        fit = {"record_steps_per_world": record_steps, "practice_rounds": learned_cfg.practice_rounds,
+               "plan_depth": learned_cfg.plan_depth, "seconds": round(time.perf_counter() - t0, 1), **report.as_dict()}
+        r2 = report.validation_r2[-1]
+        print(f"[eval] goal-to-skill map: {report.num_samples} samples from {env.num_envs} worlds x {record_steps} "
+              f"steps of prior skills and {learned_cfg.practice_rounds} practice round(s), {fit['seconds']:.0f} s; "
+              f"held-out R^2 after {learned_cfg.horizons[-1]} steps: x {r2[0]:.2f}, y {r2[1]:.2f}, yaw {r2[2]:.2f}, "
+              f"state {report.validation_state_r2:.2f}; plan depth {learned_cfg.plan_depth}", flush=True)
+    how = method_phrase("metra" if selector is None else "learned")
     runs = []
     for kind in ("position", "pose"):
         for k in intervals:
             g = goal_following(env, skills, goal_cfg, seed=seed, horizon=steps, replan_every=k, stochastic=stochastic,
-                               kind=kind)
+                               kind=kind, selector=selector)
             runs.append(g)
             rate = g["position_success_rate"] if kind == "position" else g["pose_success_rate"]
-            print(f"[eval] goal following ({kind} goals, z re-planned every {k} steps, {steps} steps): success "
+            print(f"[eval] goal following ({kind} goals, {how} re-planned every {k} steps, {steps} steps): success "
                   f"{rate:.3f}, final position error {g['mean_final_position_error_m']:.3f} m, safety rate "
                   f"{g['safety_rate']:.3f}", flush=True)
-    return runs
+    return runs, fit
+
+
+def goal_to_skill_cfg(goal_cfg: Any) -> GoalToSkillCfg:
+    """``eval.goal.learned`` as a checked :class:`GoalToSkillCfg`."""
+    return from_mapping(GoalToSkillCfg, goal_cfg.get("learned") or {}, "eval.goal.learned")
 
 
 def calibration_runs(env, skills: FrozenSkills, critic: SafetyCritic, calibration_cfg: Any, *, n_train: int,

@@ -32,8 +32,9 @@ def print_eval_table(result: dict) -> None:
     for g in result.get("goal_following_runs", [result["goal_following"]] if "goal_following" in result else []):
         kind = g.get("kind", "pose")
         rate = g["position_success_rate"] if kind == "position" else g["pose_success_rate"]
-        print(f"goal following ({kind} goals, re-planned every {g['replan_every']} steps): success {rate:.3f}, "
-              f"final error {g['mean_final_position_error_m']:.3f} m (start {g['mean_start_position_error_m']:.3f} m), "
+        print(f"goal following ({kind} goals, {g.get('method', 'metra')}, re-planned every {g['replan_every']} steps): "
+              f"success {rate:.3f}, final error {g['mean_final_position_error_m']:.3f} m (start "
+              f"{g['mean_start_position_error_m']:.3f} m), "
               f"safety rate {g['safety_rate']:.3f}")
     for c in result.get("calibration", []):
         how = "sampled" if c["stochastic"] else "mean"

@@ -1,0 +1,166 @@
+"""The learned goal-to-skill map on known cases: samples from a recorded rollout, the fit, the selection rule."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from safe_skills.skills.goal_to_skill import (GoalSkillSelector, GoalToSkillCfg, OutcomeSamples, feature_change,
+                                              fit_outcome_model, outcome_samples, path_costs, time_weights)
+
+HORIZONS = (1, 2, 4)
+
+
+class LinearOutcomes(nn.Module):
+    """A known forward model: holding z for h steps moves the features by h * speed * W z."""
+
+    def __init__(self, weight: torch.Tensor, speed: float = 0.01) -> None:
+        super().__init__()
+        self.weight, self.speed = weight, speed
+        self.horizons = HORIZONS
+
+    def forward(self, state: torch.Tensor, skill: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        steps = torch.tensor(self.horizons, dtype=skill.dtype).view(*([1] * (skill.dim() - 1)), -1, 1)
+        return steps * self.speed * (skill @ self.weight.T).unsqueeze(-2), state
+
+
+class SteepMoves(nn.Module):
+    """A known forward model where a skill either stays or moves its full ``length`` (by the last horizon, evenly
+    in time) along a steep diagonal: only skills whose direction in (z_0, z_1) is within 12 degrees of +-y move."""
+
+    def __init__(self, length: float = 0.06) -> None:
+        super().__init__()
+        self.length, self.horizons = length, HORIZONS
+
+    def forward(self, state: torch.Tensor, skill: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        direction = torch.nn.functional.normalize(skill[..., :2], dim=-1)
+        moves = (direction[..., 0].abs() <= 0.2).unsqueeze(-1)
+        end = torch.where(moves, self.length * direction, torch.zeros_like(direction))
+        share = torch.tensor(self.horizons, dtype=skill.dtype) / self.horizons[-1]
+        return share.view(-1, 1) * end.unsqueeze(-2), state
+
+
+def test_feature_change_wraps_angles_only():
+    later, earlier = torch.tensor([[0.5, 3.0]]), torch.tensor([[-0.5, -3.0]])
+    change = feature_change(later, earlier, torch.tensor([False, True]))
+    assert math.isclose(float(change[0, 0]), 1.0, rel_tol=1e-6)
+    assert math.isclose(float(change[0, 1]), 6.0 - 2 * math.pi, rel_tol=1e-5)  # 6 rad is -0.28 rad the short way
+
+
+def test_outcome_samples_of_a_hand_made_rollout():
+    # one world, 5 steps: skill A on steps 0-2, skill B on step 3, which ended in a fault (a reset), skill C on 4
+    steps = 5
+    states = torch.arange(steps, dtype=torch.float32).view(steps, 1, 1)
+    next_states = states + 1
+    features = torch.arange(steps, dtype=torch.float32).view(steps, 1, 1) * 10  # x_t = 10 t
+    next_features = features + 10
+    skills = torch.tensor([[1.0], [1.0], [1.0], [2.0], [3.0]]).view(steps, 1, 1)
+    segments = torch.tensor([0, 0, 0, 1, 2]).view(steps, 1)
+    clean = torch.tensor([True, True, True, False, True]).view(steps, 1)
+    samples = outcome_samples(states, next_states, features, next_features, skills, segments, clean, HORIZONS,
+                              torch.tensor([False]))
+    # step 3's own first step ended in the fault: no sample starts there; step 4 gives one of 1 step
+    assert samples.states.flatten().tolist() == [0.0, 1.0, 2.0, 4.0]
+    assert samples.observed.tolist() == [[True, True, False], [True, True, False], [True, False, False],
+                                         [True, False, False]]
+    assert samples.changes[0, :2, 0].tolist() == [10.0, 20.0]  # x after 1 and 2 steps of A from x = 0
+    assert samples.changes[2, 0, 0] == 10.0 and samples.changes[0, 2, 0] == 0.0  # unobserved: zero
+    assert samples.skills.flatten().tolist() == [1.0, 1.0, 1.0, 3.0]
+    assert samples.state_changes.flatten().tolist() == [0.0, 0.0, 0.0, 0.0]  # no window of 4 steps was observed
+    assert math.isclose(float(time_weights(HORIZONS).sum()), 1.0) and time_weights(HORIZONS).tolist() == [0.25, 0.25, 0.5]
+
+
+def test_path_cost_prefers_the_skill_that_gets_there_and_stays():
+    current, goal = torch.zeros(1, 2), torch.tensor([[0.04, 0.0]])
+    # three candidates, positions after 1, 2, 4 steps: arrive and stop / pass through and go on / go away
+    paths = torch.tensor([[[0.02, 0.0], [0.04, 0.0], [0.04, 0.0]],
+                          [[0.02, 0.0], [0.04, 0.0], [0.08, 0.0]],
+                          [[-0.02, 0.0], [-0.04, 0.0], [-0.08, 0.0]]]).unsqueeze(0)
+    weights = time_weights(HORIZONS)
+    cost = path_costs(paths, current, goal, torch.tensor([0.05, 0.05]), torch.tensor([False, False]), weights)
+    assert cost.shape == (1, 3)
+    assert cost[0].argsort().tolist() == [0, 1, 2]
+    # a feature of scale 0 does not count; the position is one Euclidean distance
+    yawed = torch.cat([paths, torch.full((1, 3, 3, 1), 3.0)], dim=-1)
+    cost_yaw = path_costs(yawed, torch.zeros(1, 3), torch.tensor([[0.04, 0.0, 0.0]]), torch.tensor([0.05, 0.05, 0.0]),
+                          torch.tensor([False, False, True]), weights)
+    assert torch.allclose(cost, cost_yaw)
+
+
+def test_selector_picks_the_skill_pointing_at_the_goal():
+    # skills in 3-D; only the first two entries move the point, the third does nothing
+    weight = torch.tensor([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    selector = GoalSkillSelector(LinearOutcomes(weight), skill_dim=3, num_candidates=512, device="cpu", seed=0)
+    angles = torch.linspace(0, 2 * math.pi, 9)[:-1]
+    goal = 0.04 * torch.stack([torch.cos(angles), torch.sin(angles)], dim=-1)  # 4 cm away in 8 directions
+    state, current = torch.zeros(8, 5), torch.zeros(8, 2)
+    z = selector.choose(state, current, goal, torch.tensor([0.05, 0.05]), torch.tensor([False, False]))
+    assert torch.allclose(z.norm(dim=-1), torch.ones(8), atol=1e-5)
+    direction = z[:, :2] / z[:, :2].norm(dim=-1, keepdim=True)
+    assert ((direction * goal / 0.04).sum(-1) > 0.97).all()  # heads for the goal
+    # moves 4 steps x 0.01 x |z_xy|: about the distance to go, so |z_xy| near 1 (it stops there, not beyond)
+    assert (z[:, :2].norm(dim=-1) > 0.8).all()
+    # a goal 1 cm away: a slower skill (more of z in the idle third entry) is better than overshooting
+    near = selector.choose(state[:1], current[:1], torch.tensor([[0.01, 0.0]]), torch.tensor([0.05, 0.05]),
+                           torch.tensor([False, False]))
+    assert float(near[0, :2].norm()) < 0.6 and float(near[0, 0]) > 0
+    # the skill in use is a candidate: with one fresh candidate, the exact answer in use is kept
+    single = GoalSkillSelector(LinearOutcomes(weight), skill_dim=3, num_candidates=1, device="cpu", seed=0)
+    right = torch.tensor([[1.0, 0.0, 0.0]])
+    kept = single.choose(state[:1], current[:1], goal[:1], torch.tensor([0.05, 0.05]), torch.tensor([False, False]),
+                         in_use=right)
+    assert torch.equal(kept, right)
+
+
+def test_fit_recovers_a_known_linear_forward_model():
+    gen = torch.Generator().manual_seed(0)
+    weight = torch.tensor([[1.0, 0.0, 0.5], [0.0, -1.0, 0.0]])
+    truth = LinearOutcomes(weight)
+    skills = torch.nn.functional.normalize(torch.randn(3000, 3, generator=gen), dim=-1)
+    states = torch.randn(3000, 4, generator=gen)
+    changes = truth(states, skills)[0] + 0.0005 * torch.randn(3000, len(HORIZONS), 2, generator=gen)
+    observed = torch.rand(3000, len(HORIZONS), generator=gen) < 0.8
+    observed[:, 0] = True
+    state_changes = torch.where(observed[:, -1:], 0.1 * skills[:, :1] * states, 0.0)  # a known next state too
+    samples = OutcomeSamples(states, skills, torch.where(observed.unsqueeze(-1), changes, 0.0), observed,
+                             state_changes, torch.arange(3000) % 20)
+    cfg = GoalToSkillCfg(horizons=HORIZONS, hidden_dims=(64, 64), epochs=30, batch_size=256)
+    model, report = fit_outcome_model(samples, cfg, seed=0)
+    assert report.num_samples == 3000 and 0 < report.num_validation < 3000
+    assert min(min(row) for row in report.validation_r2) > 0.95, report.validation_r2
+    assert report.validation_state_r2 > 0.9
+    # the fitted model chooses as the true one does
+    selector = GoalSkillSelector(model, skill_dim=3, num_candidates=512, device="cpu", seed=1)
+    goal = torch.tensor([[0.03, 0.03]])
+    z = selector.choose(torch.zeros(1, 4), torch.zeros(1, 2), goal, torch.tensor([0.05, 0.05]),
+                        torch.tensor([False, False]))
+    moved = truth(torch.zeros(1, 4), z)[0][0, -1]
+    assert float((moved - goal[0]).norm()) < 0.01
+
+
+def test_pairs_of_skills_find_the_detour_a_single_skill_cannot():
+    # the goal is 6 cm along +x, but skills move only along steep diagonals: one skill ends farther away than
+    # staying (the greedy rule stays put), two (up-right then down-right) end 2.5 cm from it
+    goal, scale, angular = torch.tensor([[0.06, 0.0]]), torch.tensor([0.05, 0.05]), torch.tensor([False, False])
+    state, current = torch.zeros(1, 5), torch.zeros(1, 2)
+    greedy = GoalSkillSelector(SteepMoves(), skill_dim=3, num_candidates=512, device="cpu", seed=0)
+    z1 = greedy.choose(state, current, goal, scale, angular)
+    moved1, _ = SteepMoves()(state, z1)
+    assert float(moved1.abs().max()) == 0.0  # every moving skill's path averages farther than staying
+    pairs = GoalSkillSelector(SteepMoves(), skill_dim=3, num_candidates=512, device="cpu", seed=0, plan_depth=2,
+                              later_candidates=256)
+    z2 = pairs.choose(state, current, goal, scale, angular)
+    moved2, _ = SteepMoves()(state, z2)
+    assert float(moved2[0, -1, 0]) > 0.0 and float(moved2[0, -1].norm()) > 0.05  # starts the detour, toward +x
+
+
+def test_worlds_told_to_keep_their_skill_keep_it():
+    weight = torch.tensor([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    selector = GoalSkillSelector(LinearOutcomes(weight), skill_dim=3, num_candidates=64, device="cpu", seed=0)
+    away = torch.tensor([[-1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])  # heads away from both goals
+    goal = torch.tensor([[0.04, 0.0], [0.04, 0.0]])
+    z = selector.choose(torch.zeros(2, 5), torch.zeros(2, 2), goal, torch.tensor([0.05, 0.05]),
+                        torch.tensor([False, False]), in_use=away, keep=torch.tensor([True, False]))
+    assert torch.equal(z[0], away[0]) and float(z[1, 0]) > 0.9
