@@ -164,3 +164,19 @@ def test_worlds_told_to_keep_their_skill_keep_it():
     z = selector.choose(torch.zeros(2, 5), torch.zeros(2, 2), goal, torch.tensor([0.05, 0.05]),
                         torch.tensor([False, False]), in_use=away, keep=torch.tensor([True, False]))
     assert torch.equal(z[0], away[0]) and float(z[1, 0]) > 0.9
+
+
+def test_scoring_in_chunks_of_worlds_chooses_as_scoring_at_once(monkeypatch):
+    import safe_skills.skills.goal_to_skill as goal_to_skill
+
+    gen = torch.Generator().manual_seed(3)
+    model = goal_to_skill.SkillOutcomeModel(5, 3, HORIZONS, 2, (16,))
+    state, current, goal = torch.randn(7, 5, generator=gen), torch.zeros(7, 2), 0.05 * torch.randn(7, 2, generator=gen)
+    args = (state, current, goal, torch.tensor([0.05, 0.05]), torch.tensor([False, False]))
+    chosen = []
+    for limit in (1 << 18, 40):  # all 7 worlds at once; one world (8 x 5 pairs) at a time
+        monkeypatch.setattr(goal_to_skill, "_MAX_EVALUATIONS", limit)
+        selector = GoalSkillSelector(model, skill_dim=3, num_candidates=8, device="cpu", seed=0, plan_depth=2,
+                                     later_candidates=5)
+        chosen.append(selector.choose(*args))
+    assert torch.equal(chosen[0], chosen[1])

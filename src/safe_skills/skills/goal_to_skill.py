@@ -324,6 +324,10 @@ def path_costs(predicted: torch.Tensor, current: torch.Tensor, goal: torch.Tenso
     return (goal_distances(reached, goal[:, None, None, :], scale, angular) * weights).sum(-1)
 
 
+_MAX_EVALUATIONS = 1 << 18
+"""Forward-model evaluations (world x candidate) scored in one batch by :class:`GoalSkillSelector`."""
+
+
 class GoalSkillSelector:
     """Model-predictive skill choice: at a re-plan, the candidate skill of least predicted cost.
 
@@ -351,19 +355,29 @@ class GoalSkillSelector:
         candidates = fresh.unsqueeze(0).expand(n, -1, -1)
         if in_use is not None:
             candidates = torch.cat([in_use.unsqueeze(1), candidates], dim=1)
-        k = candidates.shape[1]
-        predicted, reached_state = self.model(state.unsqueeze(1).expand(-1, k, -1), candidates)
-        cost = path_costs(predicted, current, goal, scale, angular, self.weights)  # (N, K)
-        if self.plan_depth == 2:
-            later = sample_unit_sphere(self.later_candidates, self.skill_dim, self.device, self.generator)
-            k2 = later.shape[0]
-            second, _ = self.model(reached_state.unsqueeze(2).expand(-1, -1, k2, -1),
-                                   later.view(1, 1, k2, -1).expand(n, k, -1, -1))  # (N, K, K2, H, F)
-            end = current.unsqueeze(1) + predicted[:, :, -1]  # (N, K, F) where the first skill ends
-            points = end[:, :, None, None, :] + second
-            later_cost = (goal_distances(points, goal[:, None, None, None, :], scale, angular) * self.weights).sum(-1)
-            cost = 0.5 * (cost + later_cost.min(dim=2).values)
+        later = (sample_unit_sphere(self.later_candidates, self.skill_dim, self.device, self.generator)
+                 if self.plan_depth == 2 else None)
+        per_world = candidates.shape[1] * (self.later_candidates if later is not None else 1)
+        chunk = max(1, _MAX_EVALUATIONS // per_world)  # worlds scored at once: bounded memory with many worlds
+        cost = torch.cat([self._costs(state[i: i + chunk], candidates[i: i + chunk], later, current[i: i + chunk],
+                                      goal[i: i + chunk], scale, angular) for i in range(0, n, chunk)])
         best = cost.argmin(dim=1)
         if keep is not None and in_use is not None:
             best = torch.where(keep, torch.zeros_like(best), best)
         return candidates[torch.arange(n, device=state.device), best]
+
+    def _costs(self, state: torch.Tensor, candidates: torch.Tensor, later: torch.Tensor | None, current: torch.Tensor,
+               goal: torch.Tensor, scale: torch.Tensor, angular: torch.Tensor) -> torch.Tensor:
+        """(n, K) the cost of each world's candidates (pairs with ``later`` second skills when given)."""
+        n, k = candidates.shape[:2]
+        predicted, reached_state = self.model(state.unsqueeze(1).expand(-1, k, -1), candidates)
+        cost = path_costs(predicted, current, goal, scale, angular, self.weights)  # (n, K)
+        if later is None:
+            return cost
+        k2 = later.shape[0]
+        second, _ = self.model(reached_state.unsqueeze(2).expand(-1, -1, k2, -1),
+                               later.view(1, 1, k2, -1).expand(n, k, -1, -1))  # (n, K, K2, H, F)
+        end = current.unsqueeze(1) + predicted[:, :, -1]  # (n, K, F) where the first skill ends
+        points = end[:, :, None, None, :] + second
+        later_cost = (goal_distances(points, goal[:, None, None, None, :], scale, angular) * self.weights).sum(-1)
+        return 0.5 * (cost + later_cost.min(dim=2).values)
