@@ -25,6 +25,8 @@
 # eval), runs.tgz (TensorBoard events and configs of every run), skills.tgz (the slim skill checkpoints and
 # their runs' events), hrl_ckpts.tgz (each downstream run's latest.pt, optimiser states included, so that a
 # later session resumes exactly; split into .aa/.ab when over 15 MB), warp_cache.tgz (once, if under 15 MB).
+# A skill run's full checkpoint (28 MB with its optimiser states) does not fit beside them: `skills` resumes one
+# from RESUME_DIR/skill_<name>.pt, but bringing it back is left to a call of its own.
 set -uo pipefail
 if [ "${1:-}" = restore-cache ]; then
   mkdir -p ~/.cache && tar xzf "${2:?WARP_CACHE_TGZ}" -C ~/.cache && du -sm ~/.cache/warp && exit 0
@@ -98,55 +100,71 @@ wait_for() {  # wait_for MARGIN_SECONDS PIDFILES...: until they exit or the call
 
 skills_for() {  # the slim checkpoint of a repertoire: this machine's, else SKILLS_SASD / SKILLS_SD
   local name=$1 var="SKILLS_${1^^}"
-  if [ -f "$skills/$name.pt" ]; then echo "$skills/$name.pt"; else echo "${!var:-}"; fi
+  if [ "${FIG7_SKILLS:-}" != given ] && [ -f "$skills/$name.pt" ]; then echo "$skills/$name.pt"; else echo "${!var:-}"; fi
+}
+
+start_skills() {  # start_skills ITERATIONS WORLDS SEED [RESUME_DIR]: SASD (eps 0.05) and SD, detached; resumed where possible
+  local iterations=$1 n=$2 seed=$3 resume_dir=${4:-} name exp resume
+  nvidia-smi > "$work/logs/nvidia-smi.txt" 2>&1
+  python3 -c "import torch; from importlib.metadata import version as v; print({p: v(p) for p in \
+('torch', 'warp-lang', 'newton', 'mujoco-warp', 'rsl-rl-lib')}, torch.cuda.get_device_name(0))" > "$work/logs/versions.txt" 2>&1
+  log "versions: $(tail -n 1 "$work/logs/versions.txt")"
+  warm
+  for name in sasd sd; do
+    running "$skills/$name.pid" && continue
+    exp=$([ $name = sasd ] && echo sasd_eps005 || echo sd)
+    resume=()
+    if [ -f "$skills/$name/checkpoints/latest.pt" ]; then resume=(resume="$skills/$name/checkpoints/latest.pt")
+    elif [ -n "$resume_dir" ] && [ -f "$resume_dir/skill_$name.pt" ]; then resume=(resume="$resume_dir/skill_$name.pt")
+    fi
+    # shellcheck disable=SC2086
+    detach "$skills/$name.log" "$skills/$name.pid" python3 -m safe_skills train +experiment=$exp env.num_envs="$n" \
+      device="$device" seed="$seed" train.max_iterations="$iterations" train.save_interval=25 hydra.run.dir="$skills/$name" \
+      "${resume[@]}" ${SKILL_OVERRIDES:-}
+    log "skills $name started: $exp, $n worlds, $iterations iterations, seed $seed ${resume[*]} ${SKILL_OVERRIDES:-}"
+  done
+}
+
+start_runs() {  # start_runs PLAN [RESUME_DIR]: every unfinished run of PLAN, detached, resumed where possible
+  local plan=$1 resume_dir=${2:-} launched=0 name task method seed steps extra dir sk
+  warm
+  while read -r name task method seed steps extra; do
+    [[ -z "$name" || "$name" == \#* ]] && continue
+    dir=$runs/$name
+    if grep -q '^\[hrl\] done' "$runs/$name.log" 2>/dev/null; then continue; fi
+    running "$runs/$name.pid" && continue
+    args=(task="$task" seed="$seed" env.num_envs="$num_worlds" device="$device" train.max_env_steps="$steps"
+          train.save_interval=10 hydra.run.dir="$dir")
+    case "$method" in
+      sasd|sd) sk=$(skills_for "$method"); [ -f "$sk" ] || { log "$name: no $method skills"; continue; }
+               args+=(skills="$sk") ;;
+      saferl) args+=(algo=saferl) ;;
+      *) log "$name: unknown method $method"; continue ;;
+    esac
+    if [ -f "$dir/checkpoints/latest.pt" ]; then args+=(resume="$dir/checkpoints/latest.pt")
+    elif [ -n "$resume_dir" ] && [ -f "$resume_dir/$name.pt" ]; then args+=(resume="$resume_dir/$name.pt")
+    fi
+    # shellcheck disable=SC2086
+    detach "$runs/$name.log" "$runs/$name.pid" python3 -m safe_skills hrl "${args[@]}" $extra
+    launched=$(( launched + 1 ))
+    log "$name started: $task, $method, seed $seed, $steps env steps $extra"
+  done < "$plan"
+  log "$launched runs started"
 }
 
 case "$phase" in
   skills)
-    iterations=${4:?SKILL_ITERATIONS}; n=${5:-4096}; seed=${6:-0}
-    nvidia-smi > "$work/logs/nvidia-smi.txt" 2>&1
-    python3 -c "import torch; from importlib.metadata import version as v; print({p: v(p) for p in \
-('torch', 'warp-lang', 'newton', 'mujoco-warp', 'rsl-rl-lib')}, torch.cuda.get_device_name(0))" > "$work/logs/versions.txt" 2>&1
-    log "versions: $(tail -n 1 "$work/logs/versions.txt")"
-    warm
-    for name in sasd sd; do
-      exp=$([ $name = sasd ] && echo sasd_eps005 || echo sd)
-      detach "$skills/$name.log" "$skills/$name.pid" python3 -m safe_skills train +experiment=$exp env.num_envs="$n" \
-        device="$device" seed="$seed" train.max_iterations="$iterations" train.save_interval=25 hydra.run.dir="$skills/$name" \
-        ${SKILL_OVERRIDES:-}
-      log "skills $name started: $exp, $n worlds, $iterations iterations, seed $seed ${SKILL_OVERRIDES:-}"
-    done
+    start_skills "${4:?SKILL_ITERATIONS}" "${5:-4096}" "${6:-0}" "${7:-}"
     wait_for 40 $(skill_pids)
     collect ;;
   hrl)
     plan=${4:?PLAN}; resume_dir=${5:-}
     [ -f "$plan" ] || { log "no plan file $plan"; exit 2; }
-    if running $(skill_pids); then log "waiting for the skills to finish"; wait_for 120 $(skill_pids); fi
+    if [ "${FIG7_SKILLS:-}" != given ] && running $(skill_pids); then  # FIG7_SKILLS=given: SKILLS_* only
+      log "waiting for the skills to finish"; wait_for 120 $(skill_pids)
+    fi
     slim_skills
-    warm
-    launched=0
-    while read -r name task method seed steps extra; do
-      [[ -z "$name" || "$name" == \#* ]] && continue
-      dir=$runs/$name
-      if grep -q '^\[hrl\] done' "$runs/$name.log" 2>/dev/null; then continue; fi
-      running "$runs/$name.pid" && continue
-      args=(task="$task" seed="$seed" env.num_envs="$num_worlds" device="$device" train.max_env_steps="$steps"
-            train.save_interval=10 hydra.run.dir="$dir")
-      case "$method" in
-        sasd|sd) sk=$(skills_for "$method"); [ -f "$sk" ] || { log "$name: no $method skills"; continue; }
-                 args+=(skills="$sk") ;;
-        saferl) args+=(algo=saferl) ;;
-        *) log "$name: unknown method $method"; continue ;;
-      esac
-      if [ -f "$dir/checkpoints/latest.pt" ]; then args+=(resume="$dir/checkpoints/latest.pt")
-      elif [ -n "$resume_dir" ] && [ -f "$resume_dir/$name.pt" ]; then args+=(resume="$resume_dir/$name.pt")
-      fi
-      # shellcheck disable=SC2086
-      detach "$runs/$name.log" "$runs/$name.pid" python3 -m safe_skills hrl "${args[@]}" $extra
-      launched=$(( launched + 1 ))
-      log "$name started: $task, $method, seed $seed, $steps env steps $extra"
-    done < "$plan"
-    log "$launched runs started"
+    start_runs "$plan" "$resume_dir"
     wait_for 40 $(run_pids)
     collect ;;
   more)
