@@ -16,6 +16,7 @@
 #       cache an earlier call brought back (warp_cache.tgz), so that mujoco-warp is not compiled again (242 s on
 #       the H100 of 2026-12-16). Carry it in a call of its own (with the bundle's half it exceeds one transfer)
 #
+# EVAL_OVERRIDES adds Hydra overrides to the eval phase (e.g. "eval.goal.learned.batch_size=8192" for 4,096 worlds).
 # SKILL_OVERRIDES adds Hydra overrides to both skill runs (e.g. "algo.discriminator.input_scale=[10,10,10,1,1,1,1,1,1,1,1,1]").
 # Skills come from this machine's skill runs, else from SKILLS_SASD / SKILLS_SD (slim checkpoints, e.g. those a
 # session committed under results/checkpoints/). A plan line is `NAME TASK METHOD SEED ENV_STEPS [OVERRIDES...]`,
@@ -174,7 +175,7 @@ case "$phase" in
     sasd=$(skills_for sasd); sd=$(skills_for sd)
     timeout $(( $(left) - 40 )) python3 -m safe_skills eval "checkpoints=[$sasd,$sd]" device="$device" \
       "eval.steps_per_skill=[25]" eval.render.enabled=false "eval.goal.replan_every=[1,5,25]" \
-      hydra.run.dir="$work/logs/eval" > "$work/logs/eval.log" 2>&1
+      hydra.run.dir="$work/logs/eval" ${EVAL_OVERRIDES:-} > "$work/logs/eval.log" 2>&1
     log "eval exit $?: $(grep 'goal following' "$work/logs/eval.log" | tr '\n' ';' | cut -c 1-600)"
     collect ;;
   *) echo "unknown phase $phase (skills, hrl, more or eval)" >&2; exit 2 ;;
