@@ -61,7 +61,7 @@ class SafetyAddOn:
             next_values = self.critic.target_value(extras.next_state, next_actions)
             targets = safety_lambda_returns(extras.unsafe, extras.next_unsafe, dones, next_values, sc.gamma, sc.lam)
         flat = [d.flatten(0, 1) for d in (state, actions, targets)]
-        total, count = 0.0, 0
+        total, count = torch.zeros((), device=self.device), 0  # summed on the device: one host sync per update
         for idx in mini_batches(flat[0].shape[0], sc.num_mini_batches, sc.num_epochs, self.device):
             st, act, target = (d[idx] for d in flat)
             loss = (self.critic(st, act) - target).pow(2).mean()  # Eq. 4
@@ -70,8 +70,8 @@ class SafetyAddOn:
             self.ranks.average_gradients(self.critic.net.parameters())
             self.optimizer.step()
             self.critic.update_target(sc.target_tau)
-            total, count = total + loss.item(), count + 1
-        return total / max(count, 1)
+            total, count = total + loss.detach(), count + 1
+        return total.item() / max(count, 1)
 
     @torch.no_grad()
     def mean_q(self, storage, actor: torch.nn.Module) -> float:

@@ -35,15 +35,15 @@ class SkillDiscovery:
         """Algorithm 1, line 10: maximise Eq. 6 on the rollout's transitions (T, N, ...); returns the mean loss."""
         data = (state.flatten(0, 1), next_state.flatten(0, 1), skill.flatten(0, 1))
         s = self.settings
-        total, count = 0.0, 0
+        total, count = torch.zeros((), device=self.device), 0  # summed on the device: one host sync per update
         for idx in mini_batches(data[0].shape[0], s.num_mini_batches, s.num_epochs, self.device):
             loss = self.discriminator.loss(*(d[idx] for d in data))
             self.optimizer.zero_grad()
             loss.backward()
             self.ranks.average_gradients(self.discriminator.parameters())
             self.optimizer.step()
-            total, count = total + loss.item(), count + 1
-        return total / max(count, 1)
+            total, count = total + loss.detach(), count + 1
+        return total.item() / max(count, 1)
 
     @torch.no_grad()
     def intrinsic_reward(self, state: torch.Tensor, next_state: torch.Tensor, skill: torch.Tensor) -> torch.Tensor:
