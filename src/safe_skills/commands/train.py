@@ -21,6 +21,10 @@ RESUME_SECTIONS = ("env", "sim", "safety", "skill", "algo", "policy", "value")
 RESUME_FREE = ("env.num_envs", "sim.cuda_graph")
 """Within those, settings that change only the batch size or the speed."""
 
+RANK_STATE_ENV = "SAFE_SKILLS_RANK_STATE_DIR"
+"""Set to a directory, every rank writes its trained state there at the end of a run (``rank<k>.pt``), so that
+the ranks of a torchrun job can be checked for identical parameters (``tools/benchmark_scaling.py`` does)."""
+
 SHORT_RUN_ENV_STEPS = 1_000_000
 """Below this many env steps a run is far too short to learn skills (the GPU default is about 98 M)."""
 
@@ -174,6 +178,8 @@ def run(cfg: DictConfig, run_dir: Path) -> None:
                                   f"{steps} steps x {worlds} worlds")
         print(f"[train] {plan}; ready in {time.perf_counter() - t0:.0f} s", flush=True)
         runner.learn(None)
+        if os.getenv(RANK_STATE_ENV):
+            runner.save_rank_state(Path(os.environ[RANK_STATE_ENV]))
     except KeyboardInterrupt as stop:
         report.interrupted("[train]", runner, "train", stop)
         raise

@@ -350,7 +350,38 @@ class SASDRunner(OnPolicyRunner):
                 self.skill_sampler.load_state_dict(sampler_state)
         return payload.get("infos", {})
 
+    def trained_state(self) -> dict[str, torch.Tensor]:
+        """Every number of this rank's training state, as CPU tensors by dotted key: what the algorithm saves
+        (networks, observation normalisers, optimiser states, lambda and its controller, the learning rate).
+        Under torchrun it is the same on every rank."""
+        return _tensors_of(self.alg.save())
+
+    def save_rank_state(self, directory: Path) -> Path:
+        """Write :meth:`trained_state` to ``directory/rank<k>.pt`` from every rank (rank 0 alone writes
+        checkpoints), so that the ranks' states can be compared; returns the path."""
+        path = Path(directory) / f"rank{self.gpu_global_rank}.pt"
+        save_checkpoint({"iteration": self.completed_iterations, "world_size": self.gpu_world_size,
+                         "state": self.trained_state()}, path)
+        return path
+
     def elapsed_training_seconds(self) -> float:
         """Seconds spent in collection and learning during this process."""
         return float(sum(c + u for c, u in self.iteration_times))
 
+
+def _tensors_of(tree, prefix: str = "") -> dict[str, torch.Tensor]:
+    """The tensors and numbers of a nested dict or list (a state dict), flattened to dotted keys, on the CPU."""
+    if isinstance(tree, dict):
+        items = tree.items()
+    elif isinstance(tree, (list, tuple)):
+        items = enumerate(tree)
+    elif isinstance(tree, torch.Tensor):
+        return {prefix: tree.detach().cpu()}
+    elif isinstance(tree, (int, float)):
+        return {prefix: torch.tensor(tree)}
+    else:
+        return {}
+    flat: dict[str, torch.Tensor] = {}
+    for key, value in items:
+        flat.update(_tensors_of(value, f"{prefix}.{key}" if prefix else str(key)))
+    return flat
