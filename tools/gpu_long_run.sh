@@ -1,0 +1,112 @@
+#!/usr/bin/env bash
+# A training run longer than one GPU machine lives (issue 20: SASD epsilon 0.05 at 16,384 worlds for 500 M env
+# steps), resumed exactly across device calls and sessions from what came back. One run per NAME, detached so
+# that it outlives the call that started it; every call ends by collecting its newest full checkpoint (optimiser
+# states, lambda, the skill sampler: what `resume=` needs to go on exactly), split into 15 MB parts.
+#
+#   bash tools/gpu_long_run.sh start OUT CALL_SECONDS NAME EXPERIMENT NUM_ENVS MAX_ENV_STEPS [RESUME_DIR] [OVERRIDES...]
+#       warm Warp's kernel cache, then train `+experiment=EXPERIMENT` with NUM_ENVS worlds up to MAX_ENV_STEPS env
+#       steps in all (resume included), resumed from this machine's run if it has one, else from
+#       RESUME_DIR/NAME.pt.* (the parts an earlier call brought back; "-" for none), else fresh; wait; collect
+#   bash tools/gpu_long_run.sh more OUT CALL_SECONDS       # the runs go on; collected at the end of the call
+#   bash tools/gpu_long_run.sh stop OUT CALL_SECONDS       # SIGINT to every run (each saves interrupted.pt), collect
+#   bash tools/gpu_long_run.sh join PARTS_DIR NAME [DEST]  # here: the parts back into one checkpoint (DEST: NAME.pt)
+#
+# Several NAMEs may run side by side on one card (call `start` once per NAME, in one command: `start A ... &&
+# start B ...` with CALL_SECONDS 1 for all but the last). What comes back (at most 8 files, 16 MiB each):
+# session.log, runs.tgz (TensorBoard events, configs and logs of every run) and NAME.pt.aa, NAME.pt.ab, ... per
+# run (28 MB for SASD's full checkpoint: two parts each, so three runs at most). A part set is written whole
+# (with a NAME.pt.sha256) or not at all.
+#
+# Carry the parts to a new machine in a call of their own between the bundle's halves (they do not fit beside one):
+#   carry [results/long_resume] command `mkdir -p /tmp/long_resume && cp results/long_resume/* /tmp/long_resume/`
+# then `start ... /tmp/long_resume`. DEVICE=cpu runs the same on the CPU (a dry run).
+set -uo pipefail
+phase=${1:?start|more|stop|join}
+if [ "$phase" = join ]; then
+  parts=${2:?PARTS_DIR}; name=${3:?NAME}; dest=${4:-$parts/$name.pt}
+  ls "$parts/$name.pt."?? > /dev/null 2>&1 || { echo "no parts $parts/$name.pt.?? to join" >&2; exit 2; }
+  cat "$parts/$name.pt."?? > "$dest.tmp" && mv "$dest.tmp" "$dest"
+  if [ -f "$parts/$name.pt.sha256" ]; then
+    [ "$(sha256sum < "$dest" | cut -d' ' -f1)" = "$(cut -d' ' -f1 < "$parts/$name.pt.sha256")" ] \
+      || { echo "$dest: checksum differs from $parts/$name.pt.sha256 (a part is missing or damaged)" >&2; exit 3; }
+  fi
+  echo "$dest"; exit 0
+fi
+out=${2:?OUT}; call_seconds=${3:?CALL_SECONDS}
+here="$(cd "$(dirname "$0")/.." && pwd)"
+work=${LONG_RUN_WORK:-/tmp/long_run}
+t0=$(date +%s); deadline=$(( t0 + call_seconds ))
+mkdir -p "$out" "$work"
+export PYTHONUNBUFFERED=1
+device=${DEVICE:-cuda}
+log() { echo "[gpu_long_run] $(( $(date +%s) - t0 )) s: $*" | tee -a "$out/session.log"; }
+left() { echo $(( deadline - $(date +%s) )); }
+pids() { ls "$work"/*.pid 2>/dev/null; }
+running() { for f in "$@"; do [ -f "$f" ] && kill -0 "$(cat "$f")" 2>/dev/null && return 0; done; return 1; }
+wait_for() { local margin=$1; shift; while running "$@" && [ "$(left)" -gt "$margin" ]; do sleep 5; done; }
+
+warm() {  # compile mujoco-warp's kernels once per machine
+  [ -f "$work/warmed" ] && return 0
+  log "warming Warp's kernel cache (one 2-step rollout)"
+  python3 -m safe_skills rollout env.num_envs=64 rollout.steps=2 device="$device" hydra.run.dir="$work/warm" \
+    > "$work/warm.log" 2>&1 && touch "$work/warmed"
+  log "warm done"
+}
+
+collect() {  # the newest full checkpoint of every run, split; events, configs and logs
+  local dir name ck
+  for dir in "$work"/*/checkpoints; do
+    [ -d "$dir" ] || continue
+    name=$(basename "$(dirname "$dir")")
+    ck=$(ls -t "$dir"/*.pt 2>/dev/null | grep -v '/latest.pt$' | head -n 1)
+    [ -n "$ck" ] || continue
+    rm -f "$work/$name.pt."?? "$work/$name.pt.sha256"
+    split -b 15M "$ck" "$work/$name.pt." && sha256sum < "$ck" > "$work/$name.pt.sha256" || continue
+    rm -f "$out/$name.pt."?? "$out/$name.pt.sha256"
+    cp "$work/$name.pt."?? "$work/$name.pt.sha256" "$out/"
+    log "$name: $(basename "$ck") ($(( $(stat -c %s "$ck") / 1048576 )) MiB) in $(ls "$work/$name.pt."?? | wc -l) parts"
+  done
+  tar czf "$out/runs.tgz" -C "$work" --exclude=checkpoints --exclude='*.pid' --exclude='*.pt.*' \
+    --exclude=warm . 2>/dev/null
+  for f in "$work"/*.log; do
+    [ -f "$f" ] && [ "$(basename "$f")" != warm.log ] && \
+      log "$(basename "$f" .log): $(grep -E '^\[train\] (iteration|done|interrupted)' "$f" | tail -n 1 | cut -c 1-240)"
+  done
+}
+
+case "$phase" in
+  start)
+    name=${4:?NAME}; experiment=${5:?EXPERIMENT}; num_envs=${6:?NUM_ENVS}; max_steps=${7:?MAX_ENV_STEPS}
+    resume_dir=${8:--}; shift $(( $# < 8 ? $# : 8 ))
+    dir=$work/$name
+    if running "$work/$name.pid"; then log "$name is already running"
+    else
+      warm
+      resume=()
+      if [ -f "$dir/checkpoints/latest.pt" ]; then resume=(resume="$dir/checkpoints/latest.pt")
+      elif [ "$resume_dir" != - ] && ls "$resume_dir/$name.pt."?? > /dev/null 2>&1; then
+        joined=$(bash "$here/tools/gpu_long_run.sh" join "$resume_dir" "$name" "$work/$name.resume.pt") \
+          || { log "$name: could not join the parts in $resume_dir"; exit 3; }
+        resume=(resume="$joined")
+      fi
+      setsid nohup timeout -s INT 1750 python3 -m safe_skills train +experiment="$experiment" \
+        env.num_envs="$num_envs" device="$device" train.max_env_steps="$max_steps" train.save_interval=25 \
+        hydra.run.dir="$dir" "${resume[@]}" "$@" >> "$work/$name.log" 2>&1 < /dev/null &
+      echo $! > "$work/$name.pid"
+      log "$name started: +experiment=$experiment, $num_envs worlds, up to $max_steps env steps ${resume[*]} $*"
+    fi
+    wait_for 45 $(pids)
+    collect ;;
+  more)
+    wait_for 45 $(pids)
+    collect ;;
+  stop)
+    # to timeout alone: it passes one SIGINT on (two would stop the run at once, unsaved)
+    for f in $(pids); do running "$f" && kill -INT "$(cat "$f")" 2>/dev/null; done
+    log "SIGINT sent; waiting for the checkpoints"
+    wait_for 20 $(pids)
+    collect ;;
+  *) echo "unknown phase $phase (start, more, stop or join)" >&2; exit 2 ;;
+esac
+log "done"
