@@ -18,9 +18,12 @@
 # run (28 MB for SASD's full checkpoint: two parts each, so three runs at most). A part set is written whole
 # (with a NAME.pt.sha256) or not at all.
 #
-# Carry the parts to a new machine in a call of their own between the bundle's halves (they do not fit beside one):
-#   carry [results/long_resume] command `mkdir -p /tmp/long_resume && cp results/long_resume/* /tmp/long_resume/`
-# then `start ... /tmp/long_resume`. DEVICE=cpu runs the same on the CPU (a dry run).
+# To go on in a later session, commit the parts under results/checkpoints/long/ (15 MB each). Every call carries
+# the tracked files, and 28 MB of parts beside a 58 MB bundle half is over a call's 64 MiB, so on the new machine:
+# move results/checkpoints/long out of the tree, call `bash .gpu/part1/stash.sh` (carry .gpu/part1), move it back,
+# call `mkdir -p /tmp/long_resume && cp results/checkpoints/long/* /tmp/long_resume/` (carries nothing else), move
+# it out again, then `source .gpu/part2/setup.sh && bash tools/gpu_long_run.sh start OUT 560 NAME ... /tmp/long_resume`
+# (carry .gpu/part2), each call straight after the last. DEVICE=cpu runs the same on the CPU (a dry run).
 set -uo pipefail
 phase=${1:?start|more|stop|join}
 if [ "$phase" = join ]; then
