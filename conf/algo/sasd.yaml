@@ -43,7 +43,7 @@ lagrange:
   max_value: 100.0      # cap on lambda
   pid: false            # true: PID Lagrangian (Stooke et al. 2020) with kp, ki, kd
   constraint_on: sampled  # E[Q_safe] of the dual step over: sampled (the rollout's actions) or mean (the policy's mean action)
-  normalize_entropy: false  # with normalize: PPO's entropy bonus divided by 1 + lambda too
+  normalize_entropy: true   # with normalize: PPO's entropy bonus divided by 1 + lambda too (docs/sasd.md: no collapse, larger safe repertoires)
   kp: 0.5
   ki: 0.05
   kd: 0.0

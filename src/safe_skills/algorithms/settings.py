@@ -97,7 +97,7 @@ class LagrangeSettings:
     constraint_on: str = "sampled"
     """What E[Q_safe] of the dual step is taken over: ``sampled`` (the rollout's own actions, the training policy)
     or ``mean`` (Q_safe(s, mean of pi(.|s, z)), the action the skills are deployed with)."""
-    normalize_entropy: bool = False
+    normalize_entropy: bool = True
     """With ``normalize``: divide PPO's entropy bonus by 1 + lambda too, so that a large lambda does not leave the
     bonus in charge of the policy's noise (and of the failures the noise causes)."""
     kp: float = 0.5
