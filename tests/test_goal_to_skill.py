@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import math
 
+import pytest
 import torch
 from torch import nn
 
+from safe_skills.config_utils import ConfigError
 from safe_skills.skills.goal_to_skill import (GoalSkillSelector, GoalToSkillCfg, OutcomeSamples, feature_change,
                                               fit_outcome_model, outcome_samples, path_costs, time_weights)
 
@@ -180,3 +182,27 @@ def test_scoring_in_chunks_of_worlds_chooses_as_scoring_at_once(monkeypatch):
                                      later_candidates=5)
         chosen.append(selector.choose(*args))
     assert torch.equal(chosen[0], chosen[1])
+
+
+def test_closest_path_cost_scores_the_least_distance_and_bad_values_are_refused():
+    current, goal = torch.zeros(1, 2), torch.tensor([[0.04, 0.0]])
+    # pass through the goal at step 2 and go on / creep towards it and stop 1 cm short
+    paths = torch.tensor([[[0.02, 0.0], [0.04, 0.0], [0.08, 0.0]],
+                          [[0.01, 0.0], [0.02, 0.0], [0.03, 0.0]]]).unsqueeze(0)
+    scale, angular, weights = torch.tensor([0.05, 0.05]), torch.tensor([False, False]), time_weights(HORIZONS)
+    closest = path_costs(paths, current, goal, scale, angular, weights, "closest")
+    assert torch.allclose(closest, torch.tensor([[0.0, 0.2]]), atol=1e-6)  # in units of the 5 cm scale
+    mean = path_costs(paths, current, goal, scale, angular, weights, "mean")
+    assert mean[0, 1] < mean[0, 0]  # the time average prefers the skill that ends near the goal
+    # pairs under `closest`: the best pair's closest approach, by either skill (a linear model that passes
+    # through the goal gives ~0)
+    weight = torch.tensor([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    pairs = GoalSkillSelector(LinearOutcomes(weight), skill_dim=3, num_candidates=256, device="cpu", seed=0,
+                              plan_depth=2, later_candidates=16, path_cost="closest")
+    z = pairs.choose(torch.zeros(1, 5), current, goal, scale, angular)
+    direction = z[0, :2] / z[0, :2].norm()
+    assert float(direction[0]) > 0.9  # heads for it (the second skill may finish the way: not only |z_x| = 1)
+    with pytest.raises(ValueError, match="path_cost"):
+        GoalSkillSelector(LinearOutcomes(weight), skill_dim=3, num_candidates=4, device="cpu", path_cost="sum")
+    with pytest.raises(ConfigError, match="eval.goal.learned.path_cost"):
+        GoalToSkillCfg(path_cost="sum")

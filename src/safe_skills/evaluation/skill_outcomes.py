@@ -124,7 +124,8 @@ def learn_goal_to_skill(env, skills: FrozenSkills, features: GoalFeatures, cfg: 
         model: SkillOutcomeModel
         model, report = fit_outcome_model(OutcomeSamples.concat(samples), cfg, seed=seed)
         selector = GoalSkillSelector(model, skills.skill_dim, cfg.candidates, env.device, seed=seed + r,
-                                     plan_depth=cfg.plan_depth, later_candidates=cfg.later_candidates)
+                                     plan_depth=cfg.plan_depth, later_candidates=cfg.later_candidates,
+                                     path_cost=cfg.path_cost)
         if r < rounds:
             samples.append(record_skill_outcomes(env, skills, features, cfg, steps=steps, seed=seed + 1 + r,
                                                  stochastic=stochastic, selector=selector, practice=practice))

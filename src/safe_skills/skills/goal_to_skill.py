@@ -28,6 +28,10 @@ from safe_skills.config_utils import ConfigError, require
 from safe_skills.skills.skill_sampler import sample_unit_sphere
 
 
+PATH_COSTS = ("mean", "closest")
+"""How :func:`path_costs` scores a predicted path."""
+
+
 @dataclass
 class GoalToSkillCfg:
     """Data, model and selection settings of the learned goal-to-skill map (``eval.goal.learned``)."""
@@ -44,6 +48,10 @@ class GoalToSkillCfg:
     """1: score single skills; 2: score pairs (the first of ``candidates``, then one of ``later_candidates``)."""
     later_candidates: int = 32
     """plan_depth 2: second skills scored after each first one (fresh, the same for every world and first skill)."""
+    path_cost: str = "mean"
+    """How a predicted path is scored (:func:`path_costs`): ``mean``, its time-averaged distance to the goal (skills
+    that get there soon and stay), or ``closest``, its least distance at any horizon (skills that pass through the
+    goal: with re-planning at every step the path is never held past its first step)."""
     practice_rounds: int = 1
     """After the first fit: rounds of following practice goals (other goals than the measured ones) with the map,
     each ``steps`` long, whose transitions are added before fitting again (0: the prior's data alone)."""
@@ -68,6 +76,7 @@ class GoalToSkillCfg:
         require(self.candidates >= 1, f"{key}.candidates", self.candidates, "an integer >= 1")
         require(self.plan_depth in (1, 2), f"{key}.plan_depth", self.plan_depth, "1 or 2")
         require(self.later_candidates >= 1, f"{key}.later_candidates", self.later_candidates, "an integer >= 1")
+        require(self.path_cost in PATH_COSTS, f"{key}.path_cost", self.path_cost, " or ".join(PATH_COSTS))
         require(self.practice_rounds >= 0, f"{key}.practice_rounds", self.practice_rounds, "an integer >= 0")
         require(self.practice_replan_every >= 1, f"{key}.practice_replan_every", self.practice_replan_every,
                 "an integer >= 1")
@@ -312,16 +321,23 @@ def goal_distances(points: torch.Tensor, goal: torch.Tensor, scale: torch.Tensor
 
 
 def path_costs(predicted: torch.Tensor, current: torch.Tensor, goal: torch.Tensor, scale: torch.Tensor,
-               angular: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
-    """Cost of each candidate skill: the time average of its predicted distance to the goal along its path.
+               angular: torch.Tensor, weights: torch.Tensor, how: str = "mean") -> torch.Tensor:
+    """Cost of each candidate skill from its predicted distance to the goal along its path.
 
     ``predicted`` (N, K, H, F) are the predicted feature changes of K candidates, ``current`` and ``goal`` (N, F)
     the features now and at the goal, ``weights`` (H,) the share of the path each horizon stands for
-    (:func:`time_weights`); distances as :func:`goal_distances` measures them. Averaging along the path favours
-    skills that get there soon and stay, over ones that pass through it.
+    (:func:`time_weights`); distances as :func:`goal_distances` measures them. ``how``: ``mean``, the time average
+    along the path (favours skills that get there soon and stay over ones that pass through it), or ``closest``,
+    the least distance at any horizon.
     """
     reached = current[:, None, None, :] + predicted
-    return (goal_distances(reached, goal[:, None, None, :], scale, angular) * weights).sum(-1)
+    return reduce_path(goal_distances(reached, goal[:, None, None, :], scale, angular), weights, how)
+
+
+def reduce_path(distances: torch.Tensor, weights: torch.Tensor, how: str) -> torch.Tensor:
+    """(...) one cost from distances (..., H) at the horizons: their ``weights``-average (``mean``) or least
+    (``closest``)."""
+    return (distances * weights).sum(-1) if how == "mean" else distances.min(dim=-1).values
 
 
 _MAX_EVALUATIONS = 1 << 18
@@ -334,12 +350,14 @@ class GoalSkillSelector:
     The candidates are ``num_candidates`` fresh skills from the unit sphere (the same for every world) and each
     world's skill in use. With ``plan_depth`` 1 a candidate's cost is :func:`path_costs`; with 2, the least mean of
     its own path cost and that of a second skill (one of ``later_candidates``) held from the state the model
-    predicts it reaches, starting where it ends."""
+    predicts it reaches, starting where it ends (with ``path_cost`` ``closest``: the pair's least distance)."""
 
     def __init__(self, model: SkillOutcomeModel, skill_dim: int, num_candidates: int, device: torch.device | str,
-                 seed: int = 0, plan_depth: int = 1, later_candidates: int = 32) -> None:
+                 seed: int = 0, plan_depth: int = 1, later_candidates: int = 32, path_cost: str = "mean") -> None:
+        if path_cost not in PATH_COSTS:
+            raise ValueError(f"path_cost={path_cost!r}: expected one of {PATH_COSTS}")
         self.model, self.skill_dim, self.num_candidates = model, int(skill_dim), int(num_candidates)
-        self.plan_depth, self.later_candidates = int(plan_depth), int(later_candidates)
+        self.plan_depth, self.later_candidates, self.path_cost = int(plan_depth), int(later_candidates), path_cost
         self.device = torch.device(device)
         self.generator = torch.Generator(device=self.device).manual_seed(int(seed) + 313)
         self.weights = time_weights(model.horizons, self.device)
@@ -371,7 +389,7 @@ class GoalSkillSelector:
         """(n, K) the cost of each world's candidates (pairs with ``later`` second skills when given)."""
         n, k = candidates.shape[:2]
         predicted, reached_state = self.model(state.unsqueeze(1).expand(-1, k, -1), candidates)
-        cost = path_costs(predicted, current, goal, scale, angular, self.weights)  # (n, K)
+        cost = path_costs(predicted, current, goal, scale, angular, self.weights, self.path_cost)  # (n, K)
         if later is None:
             return cost
         k2 = later.shape[0]
@@ -379,5 +397,8 @@ class GoalSkillSelector:
                                later.view(1, 1, k2, -1).expand(n, k, -1, -1))  # (n, K, K2, H, F)
         end = current.unsqueeze(1) + predicted[:, :, -1]  # (n, K, F) where the first skill ends
         points = end[:, :, None, None, :] + second
-        later_cost = (goal_distances(points, goal[:, None, None, None, :], scale, angular) * self.weights).sum(-1)
-        return 0.5 * (cost + later_cost.min(dim=2).values)
+        later_cost = reduce_path(goal_distances(points, goal[:, None, None, None, :], scale, angular), self.weights,
+                                 self.path_cost).min(dim=2).values
+        if self.path_cost == "closest":  # the pair's closest approach, by either skill
+            return torch.minimum(cost, later_cost)
+        return 0.5 * (cost + later_cost)
