@@ -10,7 +10,8 @@ from torch import nn
 
 from safe_skills.config_utils import ConfigError
 from safe_skills.skills.goal_to_skill import (GoalSkillSelector, GoalToSkillCfg, OutcomeSamples, feature_change,
-                                              fit_outcome_model, outcome_samples, path_costs, time_weights)
+                                              fit_outcome_model, outcome_samples, path_costs, stoppable_horizons,
+                                              time_weights)
 
 HORIZONS = (1, 2, 4)
 
@@ -206,3 +207,17 @@ def test_closest_path_cost_scores_the_least_distance_and_bad_values_are_refused(
         GoalSkillSelector(LinearOutcomes(weight), skill_dim=3, num_candidates=4, device="cpu", path_cost="sum")
     with pytest.raises(ConfigError, match="eval.goal.learned.path_cost"):
         GoalToSkillCfg(path_cost="sum")
+
+
+def test_a_skill_held_k_steps_stops_only_from_the_horizon_nearest_k():
+    horizons = (1, 2, 4, 8, 16, 25)
+    assert stoppable_horizons(horizons, 1).tolist() == [True] * 6
+    assert stoppable_horizons(horizons, 5).tolist() == [False, False, True, True, True, True]
+    assert stoppable_horizons(horizons, 25).tolist() == [False] * 5 + [True]
+    assert stoppable_horizons(horizons, 60).tolist() == [False] * 5 + [True]
+    # passing through the goal at step 2 does not count for a skill that is held 4 steps
+    current, goal = torch.zeros(1, 2), torch.tensor([[0.04, 0.0]])
+    paths = torch.tensor([[[0.02, 0.0], [0.04, 0.0], [0.08, 0.0]]]).unsqueeze(0)
+    scale, angular, weights = torch.tensor([0.05, 0.05]), torch.tensor([False, False]), time_weights(HORIZONS)
+    held = path_costs(paths, current, goal, scale, angular, weights, "closest", stoppable_horizons(HORIZONS, 4))
+    assert torch.allclose(held, torch.tensor([[0.8]]), atol=1e-6)  # 4 cm past it, in units of 5 cm

@@ -80,7 +80,8 @@ def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horiz
         if in_use and not bool(switch.any()):
             return in_use[0]
         z = selector.choose(state, BOX_FEATURES.read(box_pose), goal_features, scale, angular,
-                            in_use=in_use[0] if in_use else None, keep=~switch if in_use else None)
+                            in_use=in_use[0] if in_use else None, keep=~switch if in_use else None,
+                            hold=replan_every)
         in_use[:] = [z]
         return z
 

@@ -77,7 +77,7 @@ def record_skill_outcomes(env, skills: FrozenSkills, features: GoalFeatures, cfg
 
     def chosen(in_use: torch.Tensor | None) -> torch.Tensor:
         return selector.choose(obs["policy"], features.read(obs[features.group]), goal, practice.scale, angular,
-                               in_use=in_use)
+                               in_use=in_use, hold=cfg.practice_replan_every)
 
     skill = sample_unit_sphere(n, skills.skill_dim, dev, gen) if selector is None else chosen(None)
     left = durations()

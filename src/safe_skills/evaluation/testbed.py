@@ -74,7 +74,8 @@ def follow_reach_goals(env, skills: FrozenSkills, task_cfg: PointTaskCfg, horizo
         return skills.goal_skill(position, task.goal)
 
     def learned(position: torch.Tensor, state: torch.Tensor, in_use: torch.Tensor | None) -> torch.Tensor:
-        return selector.choose(state, POINT_FEATURES.read(position), task.goal, scale, angular, in_use=in_use)
+        return selector.choose(state, POINT_FEATURES.read(position), task.goal, scale, angular, in_use=in_use,
+                               hold=replan_every)
 
     positions, first_unsafe, _ = rollout_positions(env, skills, replan_every, horizon, seed,
                                                    choose=metra if selector is None else learned)

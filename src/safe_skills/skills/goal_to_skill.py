@@ -50,8 +50,8 @@ class GoalToSkillCfg:
     """plan_depth 2: second skills scored after each first one (fresh, the same for every world and first skill)."""
     path_cost: str = "mean"
     """How a predicted path is scored (:func:`path_costs`): ``mean``, its time-averaged distance to the goal (skills
-    that get there soon and stay), or ``closest``, its least distance at any horizon (skills that pass through the
-    goal: with re-planning at every step the path is never held past its first step)."""
+    that get there soon and stay), or ``closest``, its least distance at the horizons the skill can stop at: from the
+    re-planning interval on, for it is held that long (skills that head straight through the goal)."""
     practice_rounds: int = 1
     """After the first fit: rounds of following practice goals (other goals than the measured ones) with the map,
     each ``steps`` long, whose transitions are added before fitting again (0: the prior's data alone)."""
@@ -321,23 +321,37 @@ def goal_distances(points: torch.Tensor, goal: torch.Tensor, scale: torch.Tensor
 
 
 def path_costs(predicted: torch.Tensor, current: torch.Tensor, goal: torch.Tensor, scale: torch.Tensor,
-               angular: torch.Tensor, weights: torch.Tensor, how: str = "mean") -> torch.Tensor:
+               angular: torch.Tensor, weights: torch.Tensor, how: str = "mean",
+               stoppable: torch.Tensor | None = None) -> torch.Tensor:
     """Cost of each candidate skill from its predicted distance to the goal along its path.
 
     ``predicted`` (N, K, H, F) are the predicted feature changes of K candidates, ``current`` and ``goal`` (N, F)
     the features now and at the goal, ``weights`` (H,) the share of the path each horizon stands for
     (:func:`time_weights`); distances as :func:`goal_distances` measures them. ``how``: ``mean``, the time average
     along the path (favours skills that get there soon and stay over ones that pass through it), or ``closest``,
-    the least distance at any horizon.
+    the least distance at the horizons where ``stoppable`` (H,) bool is True (all when None).
     """
     reached = current[:, None, None, :] + predicted
-    return reduce_path(goal_distances(reached, goal[:, None, None, :], scale, angular), weights, how)
+    return reduce_path(goal_distances(reached, goal[:, None, None, :], scale, angular), weights, how, stoppable)
 
 
-def reduce_path(distances: torch.Tensor, weights: torch.Tensor, how: str) -> torch.Tensor:
-    """(...) one cost from distances (..., H) at the horizons: their ``weights``-average (``mean``) or least
-    (``closest``)."""
-    return (distances * weights).sum(-1) if how == "mean" else distances.min(dim=-1).values
+def reduce_path(distances: torch.Tensor, weights: torch.Tensor, how: str,
+                stoppable: torch.Tensor | None = None) -> torch.Tensor:
+    """(...) one cost from distances (..., H) at the horizons: their ``weights``-average (``mean``) or their least
+    where ``stoppable`` (``closest``)."""
+    if how == "mean":
+        return (distances * weights).sum(-1)
+    if stoppable is not None:
+        distances = torch.where(stoppable, distances, torch.full_like(distances, float("inf")))
+    return distances.min(dim=-1).values
+
+
+def stoppable_horizons(horizons: tuple[int, ...], hold: int, device: torch.device | str = "cpu") -> torch.Tensor:
+    """(H,) bool: the horizons a skill held for at least ``hold`` steps can stop at, the last horizon <= ``hold``
+    (the nearest one the model predicts) and every later one."""
+    h = torch.tensor(horizons, device=device)
+    first = int((h <= max(int(hold), 1)).sum()) - 1
+    return torch.arange(len(horizons), device=device) >= max(first, 0)
 
 
 _MAX_EVALUATIONS = 1 << 18
@@ -361,13 +375,16 @@ class GoalSkillSelector:
         self.device = torch.device(device)
         self.generator = torch.Generator(device=self.device).manual_seed(int(seed) + 313)
         self.weights = time_weights(model.horizons, self.device)
+        self.stoppable = stoppable_horizons(model.horizons, 1, self.device)
 
     @torch.no_grad()
     def choose(self, state: torch.Tensor, current: torch.Tensor, goal: torch.Tensor, scale: torch.Tensor,
-               angular: torch.Tensor, in_use: torch.Tensor | None = None, keep: torch.Tensor | None = None
-               ) -> torch.Tensor:
+               angular: torch.Tensor, in_use: torch.Tensor | None = None, keep: torch.Tensor | None = None,
+               hold: int = 1) -> torch.Tensor:
         """(N, d) the chosen skill per world, for states (N, S), features now and at the goal (N, F); worlds in
-        ``keep`` (N,) bool keep the skill in use."""
+        ``keep`` (N,) bool keep the skill in use. ``hold``: the control steps the skill will be held before the next
+        re-plan (``path_cost`` ``closest`` scores only where it can stop: :func:`stoppable_horizons`)."""
+        self.stoppable = stoppable_horizons(self.model.horizons, hold, self.device)
         n = state.shape[0]
         fresh = sample_unit_sphere(self.num_candidates, self.skill_dim, self.device, self.generator)
         candidates = fresh.unsqueeze(0).expand(n, -1, -1)
@@ -389,7 +406,8 @@ class GoalSkillSelector:
         """(n, K) the cost of each world's candidates (pairs with ``later`` second skills when given)."""
         n, k = candidates.shape[:2]
         predicted, reached_state = self.model(state.unsqueeze(1).expand(-1, k, -1), candidates)
-        cost = path_costs(predicted, current, goal, scale, angular, self.weights, self.path_cost)  # (n, K)
+        cost = path_costs(predicted, current, goal, scale, angular, self.weights, self.path_cost,
+                          self.stoppable)  # (n, K)
         if later is None:
             return cost
         k2 = later.shape[0]
