@@ -48,11 +48,12 @@ class GoalToSkillCfg:
     """1: score single skills; 2: score pairs (the first of ``candidates``, then one of ``later_candidates``)."""
     later_candidates: int = 32
     """plan_depth 2: second skills scored after each first one (fresh, the same for every world and first skill)."""
-    path_cost: str = "closest"
-    """How a predicted path is scored (:func:`path_costs`): ``closest``, its least distance at the horizons the skill
-    can stop at, from the re-planning interval on, for it is held that long (skills that head straight through the
-    goal), or ``mean``, its time-averaged distance to the goal (skills that get there soon and stay). On the testbed
-    ``closest`` reached all goals where ``mean`` reached half (docs/eval.md)."""
+    path_cost: str = "mean"
+    """How a predicted path is scored (:func:`path_costs`): ``mean``, its time-averaged distance to the goal (skills
+    that get there soon and stay), or ``closest``, its least distance at the horizons the skill can stop at, from
+    the re-planning interval on, for it is held that long (skills that head straight through the goal). On the
+    testbed ``closest`` reached all goals where ``mean`` reached half; on AMBIDEX's pose goals ``mean`` did better,
+    the box going on moving after a switch (docs/eval.md)."""
     practice_rounds: int = 1
     """After the first fit: rounds of following practice goals (other goals than the measured ones) with the map,
     each ``steps`` long, whose transitions are added before fitting again (0: the prior's data alone)."""
