@@ -175,16 +175,15 @@ def _stop_group(proc: subprocess.Popen) -> None:
 def iteration_timing(run_dir: Path, warmup: int) -> dict:
     """Env steps (all ranks) and seconds of the iterations after the first ``warmup``, from rank 0's TensorBoard
     events: the time of an iteration is its rollout plus its update, as the runner logs them."""
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from plot_training_curves import read_scalars
 
-    events = EventAccumulator(str(run_dir), size_guidance={"scalars": 0})
-    events.Reload()
-    tags = set(events.Tags().get("scalars", []))
+    scalars = read_scalars(run_dir)
     needed = ("Perf/env_steps", "Perf/collection_time", "Perf/learning_time")
-    if not set(needed) <= tags:
+    if not set(needed) <= set(scalars):
         raise ScalingError(f"no per-iteration timing in {run_dir}: its TensorBoard events lack "
-                           f"{', '.join(sorted(set(needed) - tags))}")
-    steps, collect, learn = ({e.step: e.value for e in events.Scalars(tag)} for tag in needed)
+                           f"{', '.join(sorted(set(needed) - set(scalars)))}")
+    steps, collect, learn = ({int(k): float(v) for k, v in zip(*scalars[tag])} for tag in needed)
     timed = [k for k in sorted(steps) if k > warmup]
     if not timed:
         raise ScalingError(f"no iteration after the {warmup} of the warm-up in {run_dir} ({len(steps)} logged): "

@@ -40,25 +40,11 @@ t0=$(date +%s); deadline=$(( t0 + call_seconds ))
 mkdir -p "$out" "$skills" "$runs" "$work/logs"
 export PYTHONUNBUFFERED=1
 num_worlds=${NUM_WORLDS:-4096}; device=${DEVICE:-cuda}  # DEVICE=cpu NUM_WORLDS=16: a dry run here
-log() { echo "[gpu_fig7] $(( $(date +%s) - t0 )) s: $*" | tee -a "$out/session.log"; }
-left() { echo $(( deadline - $(date +%s) )); }
-running() { for f in "$@"; do [ -f "$f" ] && kill -0 "$(cat "$f")" 2>/dev/null && return 0; done; return 1; }
+tag=gpu_fig7
+# shellcheck source=tools/gpu_call_lib.sh
+source "$here/tools/gpu_call_lib.sh"
 skill_pids() { ls "$skills"/*.pid 2>/dev/null; }
 run_pids() { ls "$runs"/*.pid 2>/dev/null; }
-
-detach() {  # detach LOG PIDFILE command...: outlives the call; SIGINT at the machine's end of life saves it
-  local logf=$1 pidf=$2; shift 2
-  setsid nohup timeout -s INT 1700 "$@" >> "$logf" 2>&1 < /dev/null &
-  echo $! > "$pidf"
-}
-
-warm() {  # compile mujoco-warp's kernels once per machine, before several processes would each compile them
-  [ -f "$work/warmed" ] && return 0
-  log "warming Warp's kernel cache (one 2-step rollout)"
-  python3 -m safe_skills rollout env.num_envs=64 rollout.steps=2 device="$device" hydra.run.dir="$work/warm" \
-    > "$work/logs/warm.log" 2>&1; local rc=$?; log "warm exit $rc"
-  [ $rc -eq 0 ] && touch "$work/warmed"
-}
 
 slim_skills() {  # the final checkpoint of each finished skill run, without what HRL does not need
   for name in sasd sd; do
@@ -94,11 +80,6 @@ collect() {
   done
 }
 
-wait_for() {  # wait_for MARGIN_SECONDS PIDFILES...: until they exit or the call is nearly over
-  local margin=$1; shift
-  while running "$@" && [ "$(left)" -gt "$margin" ]; do sleep 5; done
-}
-
 skills_for() {  # the slim checkpoint of a repertoire: this machine's, else SKILLS_SASD / SKILLS_SD
   local name=$1 var="SKILLS_${1^^}"
   if [ "${FIG7_SKILLS:-}" != given ] && [ -f "$skills/$name.pt" ]; then echo "$skills/$name.pt"; else echo "${!var:-}"; fi
@@ -110,7 +91,7 @@ start_skills() {  # start_skills ITERATIONS WORLDS SEED [RESUME_DIR]: SASD (eps 
   python3 -c "import torch; from importlib.metadata import version as v; print({p: v(p) for p in \
 ('torch', 'warp-lang', 'newton', 'mujoco-warp', 'rsl-rl-lib')}, torch.cuda.get_device_name(0))" > "$work/logs/versions.txt" 2>&1
   log "versions: $(tail -n 1 "$work/logs/versions.txt")"
-  warm
+  warm "$work/logs/warm.log"
   for name in sasd sd; do
     running "$skills/$name.pid" && continue
     exp=$([ $name = sasd ] && echo sasd_eps005 || echo sd)
@@ -119,7 +100,7 @@ start_skills() {  # start_skills ITERATIONS WORLDS SEED [RESUME_DIR]: SASD (eps 
     elif [ -n "$resume_dir" ] && [ -f "$resume_dir/skill_$name.pt" ]; then resume=(resume="$resume_dir/skill_$name.pt")
     fi
     # shellcheck disable=SC2086
-    detach "$skills/$name.log" "$skills/$name.pid" python3 -m safe_skills train +experiment=$exp env.num_envs="$n" \
+    detach 1700 "$skills/$name.log" "$skills/$name.pid" python3 -m safe_skills train +experiment=$exp env.num_envs="$n" \
       device="$device" seed="$seed" train.max_iterations="$iterations" train.save_interval=25 hydra.run.dir="$skills/$name" \
       "${resume[@]}" ${SKILL_OVERRIDES:-}
     log "skills $name started: $exp, $n worlds, $iterations iterations, seed $seed ${resume[*]} ${SKILL_OVERRIDES:-}"
@@ -128,7 +109,7 @@ start_skills() {  # start_skills ITERATIONS WORLDS SEED [RESUME_DIR]: SASD (eps 
 
 start_runs() {  # start_runs PLAN [RESUME_DIR]: every unfinished run of PLAN, detached, resumed where possible
   local plan=$1 resume_dir=${2:-} launched=0 name task method seed steps extra dir sk
-  warm
+  warm "$work/logs/warm.log"
   while read -r name task method seed steps extra; do
     [[ -z "$name" || "$name" == \#* ]] && continue
     dir=$runs/$name
@@ -146,7 +127,7 @@ start_runs() {  # start_runs PLAN [RESUME_DIR]: every unfinished run of PLAN, de
     elif [ -n "$resume_dir" ] && [ -f "$resume_dir/$name.pt" ]; then args+=(resume="$resume_dir/$name.pt")
     fi
     # shellcheck disable=SC2086
-    detach "$runs/$name.log" "$runs/$name.pid" python3 -m safe_skills hrl "${args[@]}" $extra
+    detach 1700 "$runs/$name.log" "$runs/$name.pid" python3 -m safe_skills hrl "${args[@]}" $extra
     launched=$(( launched + 1 ))
     log "$name started: $task, $method, seed $seed, $steps env steps $extra"
   done < "$plan"

@@ -26,15 +26,18 @@
 # (carry .gpu/part2), each call straight after the last. DEVICE=cpu runs the same on the CPU (a dry run).
 set -uo pipefail
 phase=${1:?start|more|stop|join}
-if [ "$phase" = join ]; then
-  parts=${2:?PARTS_DIR}; name=${3:?NAME}; dest=${4:-$parts/$name.pt}
-  ls "$parts/$name.pt."?? > /dev/null 2>&1 || { echo "no parts $parts/$name.pt.?? to join" >&2; exit 2; }
+join_parts() {  # join_parts PARTS_DIR NAME DEST: the parts back into one checkpoint, its checksum checked
+  local parts=$1 name=$2 dest=$3
+  ls "$parts/$name.pt."?? > /dev/null 2>&1 || { echo "no parts $parts/$name.pt.?? to join" >&2; return 2; }
   cat "$parts/$name.pt."?? > "$dest.tmp" && mv "$dest.tmp" "$dest"
   if [ -f "$parts/$name.pt.sha256" ]; then
     [ "$(sha256sum < "$dest" | cut -d' ' -f1)" = "$(cut -d' ' -f1 < "$parts/$name.pt.sha256")" ] \
-      || { echo "$dest: checksum differs from $parts/$name.pt.sha256 (a part is missing or damaged)" >&2; exit 3; }
+      || { echo "$dest: checksum differs from $parts/$name.pt.sha256 (a part is missing or damaged)" >&2; return 3; }
   fi
-  echo "$dest"; exit 0
+  echo "$dest"
+}
+if [ "$phase" = join ]; then
+  join_parts "${2:?PARTS_DIR}" "${3:?NAME}" "${4:-$2/$3.pt}"; exit
 fi
 out=${2:?OUT}; call_seconds=${3:?CALL_SECONDS}
 here="$(cd "$(dirname "$0")/.." && pwd)"
@@ -43,19 +46,10 @@ t0=$(date +%s); deadline=$(( t0 + call_seconds ))
 mkdir -p "$out" "$work"
 export PYTHONUNBUFFERED=1
 device=${DEVICE:-cuda}
-log() { echo "[gpu_long_run] $(( $(date +%s) - t0 )) s: $*" | tee -a "$out/session.log"; }
-left() { echo $(( deadline - $(date +%s) )); }
+tag=gpu_long_run
+# shellcheck source=tools/gpu_call_lib.sh
+source "$here/tools/gpu_call_lib.sh"
 pids() { ls "$work"/*.pid 2>/dev/null; }
-running() { for f in "$@"; do [ -f "$f" ] && kill -0 "$(cat "$f")" 2>/dev/null && return 0; done; return 1; }
-wait_for() { local margin=$1; shift; while running "$@" && [ "$(left)" -gt "$margin" ]; do sleep 5; done; }
-
-warm() {  # compile mujoco-warp's kernels once per machine
-  [ -f "$work/warmed" ] && return 0
-  log "warming Warp's kernel cache (one 2-step rollout)"
-  python3 -m safe_skills rollout env.num_envs=64 rollout.steps=2 device="$device" hydra.run.dir="$work/warm" \
-    > "$work/warm.log" 2>&1 && touch "$work/warmed"
-  log "warm done"
-}
 
 collect() {  # the newest full checkpoint of every run, split; events, configs and logs
   local dir name ck
@@ -85,18 +79,17 @@ case "$phase" in
     dir=$work/$name
     if running "$work/$name.pid"; then log "$name is already running"
     else
-      warm
+      warm "$work/warm.log"
       resume=()
       if [ -f "$dir/checkpoints/latest.pt" ]; then resume=(resume="$dir/checkpoints/latest.pt")
       elif [ "$resume_dir" != - ] && ls "$resume_dir/$name.pt."?? > /dev/null 2>&1; then
-        joined=$(bash "$here/tools/gpu_long_run.sh" join "$resume_dir" "$name" "$work/$name.resume.pt") \
+        joined=$(join_parts "$resume_dir" "$name" "$work/$name.resume.pt") \
           || { log "$name: could not join the parts in $resume_dir"; exit 3; }
         resume=(resume="$joined")
       fi
-      setsid nohup timeout -s INT 1750 python3 -m safe_skills train +experiment="$experiment" \
+      detach 1750 "$work/$name.log" "$work/$name.pid" python3 -m safe_skills train +experiment="$experiment" \
         env.num_envs="$num_envs" device="$device" train.max_env_steps="$max_steps" train.save_interval=25 \
-        hydra.run.dir="$dir" "${resume[@]}" "$@" >> "$work/$name.log" 2>&1 < /dev/null &
-      echo $! > "$work/$name.pid"
+        hydra.run.dir="$dir" "${resume[@]}" "$@"
       log "$name started: +experiment=$experiment, $num_envs worlds, up to $max_steps env steps ${resume[*]} $*"
     fi
     wait_for 45 $(pids)
@@ -105,7 +98,7 @@ case "$phase" in
     wait_for 45 $(pids)
     collect ;;
   stop)
-    # to timeout alone: it passes one SIGINT on (two would stop the run at once, unsaved)
+    # to timeout alone (detach's pid file): it passes one SIGINT on; two would stop the run at once, unsaved
     for f in $(pids); do running "$f" && kill -INT "$(cat "$f")" 2>/dev/null; done
     log "SIGINT sent; waiting for the checkpoints"
     wait_for 20 $(pids)

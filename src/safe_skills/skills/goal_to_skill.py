@@ -344,7 +344,7 @@ def reduce_path(distances: torch.Tensor, weights: torch.Tensor, how: str,
     if how == "mean":
         return (distances * weights).sum(-1)
     if stoppable is not None:
-        distances = torch.where(stoppable, distances, torch.full_like(distances, float("inf")))
+        distances = distances.masked_fill(~stoppable, float("inf"))
     return distances.min(dim=-1).values
 
 
@@ -377,7 +377,6 @@ class GoalSkillSelector:
         self.device = torch.device(device)
         self.generator = torch.Generator(device=self.device).manual_seed(int(seed) + 313)
         self.weights = time_weights(model.horizons, self.device)
-        self.stoppable = stoppable_horizons(model.horizons, 1, self.device)
 
     @torch.no_grad()
     def choose(self, state: torch.Tensor, current: torch.Tensor, goal: torch.Tensor, scale: torch.Tensor,
@@ -386,7 +385,7 @@ class GoalSkillSelector:
         """(N, d) the chosen skill per world, for states (N, S), features now and at the goal (N, F); worlds in
         ``keep`` (N,) bool keep the skill in use. ``hold``: the control steps the skill will be held before the next
         re-plan (``path_cost`` ``closest`` scores only where it can stop: :func:`stoppable_horizons`)."""
-        self.stoppable = stoppable_horizons(self.model.horizons, hold, self.device)
+        stoppable = stoppable_horizons(self.model.horizons, hold, self.device)
         n = state.shape[0]
         fresh = sample_unit_sphere(self.num_candidates, self.skill_dim, self.device, self.generator)
         candidates = fresh.unsqueeze(0).expand(n, -1, -1)
@@ -397,19 +396,20 @@ class GoalSkillSelector:
         per_world = candidates.shape[1] * (self.later_candidates if later is not None else 1)
         chunk = max(1, _MAX_EVALUATIONS // per_world)  # worlds scored at once: bounded memory with many worlds
         cost = torch.cat([self._costs(state[i: i + chunk], candidates[i: i + chunk], later, current[i: i + chunk],
-                                      goal[i: i + chunk], scale, angular) for i in range(0, n, chunk)])
+                                      goal[i: i + chunk], scale, angular, stoppable) for i in range(0, n, chunk)])
         best = cost.argmin(dim=1)
         if keep is not None and in_use is not None:
             best = torch.where(keep, torch.zeros_like(best), best)
         return candidates[torch.arange(n, device=state.device), best]
 
     def _costs(self, state: torch.Tensor, candidates: torch.Tensor, later: torch.Tensor | None, current: torch.Tensor,
-               goal: torch.Tensor, scale: torch.Tensor, angular: torch.Tensor) -> torch.Tensor:
-        """(n, K) the cost of each world's candidates (pairs with ``later`` second skills when given)."""
+               goal: torch.Tensor, scale: torch.Tensor, angular: torch.Tensor, stoppable: torch.Tensor
+               ) -> torch.Tensor:
+        """(n, K) the cost of each world's candidates (pairs with ``later`` second skills when given); ``stoppable``
+        (H,) the first skill's horizons that ``closest`` scores."""
         n, k = candidates.shape[:2]
         predicted, reached_state = self.model(state.unsqueeze(1).expand(-1, k, -1), candidates)
-        cost = path_costs(predicted, current, goal, scale, angular, self.weights, self.path_cost,
-                          self.stoppable)  # (n, K)
+        cost = path_costs(predicted, current, goal, scale, angular, self.weights, self.path_cost, stoppable)  # (n, K)
         if later is None:
             return cost
         k2 = later.shape[0]
