@@ -24,3 +24,12 @@ warm() {  # warm LOGFILE: compile mujoco-warp's kernels once per machine, before
     > "$1" 2>&1; local rc=$?; log "warm exit $rc"
   [ $rc -eq 0 ] && touch "$work/warmed"
 }
+
+send_warp_cache() {  # once per machine: Warp's kernel cache to OUT/warp_cache.tgz if under 15 MB, so that a later
+  # machine of the same card family restores it (`tools/gpu_fig7.sh restore-cache`) instead of compiling again
+  [ -f "$work/warp_cache_sent" ] || [ ! -d ~/.cache/warp ] && return 0
+  tar czf "$out/warp_cache.tgz" -C ~/.cache warp 2>/dev/null
+  if [ "$(stat -c %s "$out/warp_cache.tgz")" -gt $(( 15 * 1024 * 1024 )) ]; then
+    log "Warp's cache is over 15 MB compressed; not sent"; rm -f "$out/warp_cache.tgz"
+  else touch "$work/warp_cache_sent"; log "warp_cache.tgz: $(( $(stat -c %s "$out/warp_cache.tgz") / 1048576 )) MiB"; fi
+}

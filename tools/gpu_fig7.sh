@@ -68,11 +68,7 @@ collect() {
       cp "$work/hrl_ckpts.tgz" "$out/"
     fi
   fi
-  if [ ! -f "$work/warp_cache_sent" ] && [ -d ~/.cache/warp ]; then
-    tar czf "$out/warp_cache.tgz" -C ~/.cache warp 2>/dev/null
-    if [ "$(stat -c %s "$out/warp_cache.tgz")" -gt $(( 15 * 1024 * 1024 )) ]; then rm -f "$out/warp_cache.tgz"
-    else touch "$work/warp_cache_sent"; fi
-  fi
+  send_warp_cache
   cp "$skills"/*.log "$runs"/*.log "$work/logs/" 2>/dev/null
   tar czf "$out/logs.tgz" -C "$work/logs" . 2>/dev/null
   for f in "$skills"/*.log "$runs"/*.log; do

@@ -14,9 +14,9 @@
 #
 # Several NAMEs may run side by side on one card (call `start` once per NAME, in one command: `start A ... &&
 # start B ...` with CALL_SECONDS 1 for all but the last). What comes back (at most 8 files, 16 MiB each):
-# session.log, runs.tgz (TensorBoard events, configs and logs of every run) and NAME.pt.aa, NAME.pt.ab, ... per
-# run (28 MB for SASD's full checkpoint: two parts each, so three runs at most). A part set is written whole
-# (with a NAME.pt.sha256) or not at all.
+# session.log, runs.tgz (TensorBoard events, configs and logs of every run), checksums.sha256 (one line per run),
+# NAME.pt.aa, NAME.pt.ab, ... per run (28 MB for SASD's full checkpoint: two parts each, so two runs leave room
+# for warp_cache.tgz, Warp's kernel cache, sent once per machine if under 15 MB; three runs at most).
 #
 # To go on in a later session, commit the parts under results/checkpoints/long/ (15 MB each). Every call carries
 # the tracked files, and 28 MB of parts beside a 58 MB bundle half is over a call's 64 MiB, so on the new machine:
@@ -30,9 +30,11 @@ join_parts() {  # join_parts PARTS_DIR NAME DEST: the parts back into one checkp
   local parts=$1 name=$2 dest=$3
   ls "$parts/$name.pt."?? > /dev/null 2>&1 || { echo "no parts $parts/$name.pt.?? to join" >&2; return 2; }
   cat "$parts/$name.pt."?? > "$dest.tmp" && mv "$dest.tmp" "$dest"
-  if [ -f "$parts/$name.pt.sha256" ]; then
-    [ "$(sha256sum < "$dest" | cut -d' ' -f1)" = "$(cut -d' ' -f1 < "$parts/$name.pt.sha256")" ] \
-      || { echo "$dest: checksum differs from $parts/$name.pt.sha256 (a part is missing or damaged)" >&2; return 3; }
+  local want
+  want=$(grep -E " $name\.pt\$" "$parts/checksums.sha256" 2>/dev/null | cut -d' ' -f1)
+  [ -n "$want" ] || want=$(cut -d' ' -f1 < "$parts/$name.pt.sha256" 2>/dev/null)  # the layout before 2026-12-18
+  if [ -n "$want" ] && [ "$(sha256sum < "$dest" | cut -d' ' -f1)" != "$want" ]; then
+    echo "$dest: checksum differs from the one in $parts (a part is missing or damaged)" >&2; return 3
   fi
   echo "$dest"
 }
@@ -52,23 +54,28 @@ source "$here/tools/gpu_call_lib.sh"
 pids() { ls "$work"/*.pid 2>/dev/null; }
 
 collect() {  # the newest full checkpoint of every run, split; events, configs and logs
-  local dir name ck
+  local dir name ck sums=""
   for dir in "$work"/*/checkpoints; do
     [ -d "$dir" ] || continue
     name=$(basename "$(dirname "$dir")")
     ck=$(ls -t "$dir"/*.pt 2>/dev/null | grep -v '/latest.pt$' | head -n 1)
     [ -n "$ck" ] || continue
-    rm -f "$work/$name.pt."?? "$work/$name.pt.sha256"
-    split -b 15M "$ck" "$work/$name.pt." && sha256sum < "$ck" > "$work/$name.pt.sha256" || continue
-    rm -f "$out/$name.pt."?? "$out/$name.pt.sha256"
-    cp "$work/$name.pt."?? "$work/$name.pt.sha256" "$out/"
+    rm -f "$work/$name.pt."??
+    split -b 15M "$ck" "$work/$name.pt." || continue
+    rm -f "$out/$name.pt."??
+    cp "$work/$name.pt."?? "$out/"
+    sums="$sums$(sha256sum < "$ck" | cut -d' ' -f1)  $name.pt"$'\n'
     log "$name: $(basename "$ck") ($(( $(stat -c %s "$ck") / 1048576 )) MiB) in $(ls "$work/$name.pt."?? | wc -l) parts"
   done
+  [ -n "$sums" ] && printf '%s' "$sums" > "$out/checksums.sha256"
+  # the cache once every kernel a run needs is in it: after a run's first logged iteration
+  grep -qs '^\[train\] iteration' "$work"/*.log && send_warp_cache
   tar czf "$out/runs.tgz" -C "$work" --exclude=checkpoints --exclude='*.pid' --exclude='*.pt.*' \
     --exclude=warm . 2>/dev/null
   for f in "$work"/*.log; do
     [ -f "$f" ] && [ "$(basename "$f")" != warm.log ] && \
-      log "$(basename "$f" .log): $(grep -E '^\[train\] (iteration|done|interrupted)' "$f" | tail -n 1 | cut -c 1-240)"
+      log "$(basename "$f" .log): $(grep -E '^\[train\] (iteration|done|interrupted)' "$f" | tail -n 1 | cut -c 1-240 \
+        | grep . || echo 'no iteration logged yet')"
   done
 }
 
