@@ -1,0 +1,69 @@
+"""The shell tools that carry runs across GPU machines: tools/gpu_long_run.sh's `join` of checkpoint parts.
+
+A checkpoint comes back from a device call as 15 MB parts and a checksum; `join` must rebuild it byte for byte,
+and refuse (exit 3) when a part is damaged, so that a resume never starts from a wrong file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+TOOL = Path(__file__).resolve().parents[1] / "tools" / "gpu_long_run.sh"
+
+pytestmark = pytest.mark.skipif(shutil.which("bash") is None or shutil.which("split") is None,
+                                reason="needs bash and coreutils")
+
+
+def _parts(folder: Path, name: str, data: bytes, part_bytes: int) -> None:
+    """Split ``data`` as the tool does (``split -b``: NAME.pt.aa, .ab, ...)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for k in range(0, len(data), part_bytes):
+        suffix = chr(ord("a") + k // part_bytes // 26) + chr(ord("a") + k // part_bytes % 26)
+        (folder / f"{name}.pt.{suffix}").write_bytes(data[k:k + part_bytes])
+
+
+def _join(folder: Path, name: str, dest: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(["bash", str(TOOL), "join", str(folder), name, str(dest)], capture_output=True, text=True)
+
+
+def test_join_rebuilds_each_run_from_one_checksum_file_and_refuses_a_damaged_part(tmp_path):
+    runs = {"sasd_long": bytes(range(256)) * 41, "sasd_long_ne0": bytes(reversed(range(256))) * 37}
+    parts = tmp_path / "parts"
+    lines = []
+    for name, data in runs.items():
+        _parts(parts, name, data, part_bytes=4000)
+        lines.append(f"{hashlib.sha256(data).hexdigest()}  {name}.pt")
+    (parts / "checksums.sha256").write_text("\n".join(lines) + "\n")
+    assert len(list(parts.glob("sasd_long.pt.??"))) == 3  # several parts, the prefix of the other run excluded
+
+    for name, data in runs.items():
+        done = _join(parts, name, tmp_path / f"{name}.pt")
+        assert done.returncode == 0, done.stderr
+        assert (tmp_path / f"{name}.pt").read_bytes() == data
+
+    damaged = bytearray((parts / "sasd_long_ne0.pt.ab").read_bytes())
+    damaged[10] ^= 0xFF
+    (parts / "sasd_long_ne0.pt.ab").write_bytes(bytes(damaged))
+    refused = _join(parts, "sasd_long_ne0", tmp_path / "again.pt")
+    assert refused.returncode == 3
+    assert "checksum differs" in refused.stderr
+
+
+def test_join_reads_the_former_per_run_checksum_and_names_missing_parts(tmp_path):
+    data = b"checkpoint bytes " * 500
+    _parts(tmp_path / "old", "run", data, part_bytes=3000)
+    (tmp_path / "old" / "run.pt.sha256").write_text(f"{hashlib.sha256(data).hexdigest()}  -\n")
+    assert _join(tmp_path / "old", "run", tmp_path / "run.pt").returncode == 0
+    assert (tmp_path / "run.pt").read_bytes() == data
+
+    (tmp_path / "old" / "run.pt.sha256").write_text(f"{hashlib.sha256(b'other').hexdigest()}  -\n")
+    assert _join(tmp_path / "old", "run", tmp_path / "run2.pt").returncode == 3
+
+    missing = _join(tmp_path / "empty", "run", tmp_path / "x.pt")
+    assert missing.returncode == 2
+    assert "no parts" in missing.stderr
