@@ -20,11 +20,12 @@ pytestmark = pytest.mark.skipif(shutil.which("bash") is None or shutil.which("sp
 
 
 def _parts(folder: Path, name: str, data: bytes, part_bytes: int) -> None:
-    """Split ``data`` as the tool does (``split -b``: NAME.pt.aa, .ab, ...)."""
+    """Split ``data`` into NAME.pt.aa, .ab, ... with ``split -b``, as the tool does."""
     folder.mkdir(parents=True, exist_ok=True)
-    for k in range(0, len(data), part_bytes):
-        suffix = chr(ord("a") + k // part_bytes // 26) + chr(ord("a") + k // part_bytes % 26)
-        (folder / f"{name}.pt.{suffix}").write_bytes(data[k:k + part_bytes])
+    whole = folder / f"{name}.whole"
+    whole.write_bytes(data)
+    subprocess.run(["split", "-b", str(part_bytes), str(whole), str(folder / f"{name}.pt.")], check=True)
+    whole.unlink()
 
 
 def _join(folder: Path, name: str, dest: Path) -> subprocess.CompletedProcess:

@@ -60,17 +60,15 @@ collect() {  # the newest full checkpoint of every run, split; events, configs a
     name=$(basename "$(dirname "$dir")")
     ck=$(ls -t "$dir"/*.pt 2>/dev/null | grep -v '/latest.pt$' | head -n 1)
     [ -n "$ck" ] || continue
-    rm -f "$work/$name.pt."??
-    split -b 15M "$ck" "$work/$name.pt." || continue
     rm -f "$out/$name.pt."??
-    cp "$work/$name.pt."?? "$out/"
+    split -b 15M "$ck" "$out/$name.pt." || continue
     sums="$sums$(sha256sum < "$ck" | cut -d' ' -f1)  $name.pt"$'\n'
-    log "$name: $(basename "$ck") ($(( $(stat -c %s "$ck") / 1048576 )) MiB) in $(ls "$work/$name.pt."?? | wc -l) parts"
+    log "$name: $(basename "$ck") ($(( $(stat -c %s "$ck") / 1048576 )) MiB) in $(ls "$out/$name.pt."?? | wc -l) parts"
   done
   [ -n "$sums" ] && printf '%s' "$sums" > "$out/checksums.sha256"
   # the cache once every kernel a run needs is in it: after a run's first logged iteration
   grep -qs '^\[train\] iteration' "$work"/*.log && send_warp_cache
-  tar czf "$out/runs.tgz" -C "$work" --exclude=checkpoints --exclude='*.pid' --exclude='*.pt.*' \
+  tar czf "$out/runs.tgz" -C "$work" --exclude=checkpoints --exclude='*.pid' \
     --exclude=warm . 2>/dev/null
   for f in "$work"/*.log; do
     [ -f "$f" ] && [ "$(basename "$f")" != warm.log ] && \
