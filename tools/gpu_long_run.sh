@@ -68,7 +68,7 @@ collect() {  # the newest full checkpoint of every run, split; events, configs a
   [ -n "$sums" ] && printf '%s' "$sums" > "$out/checksums.sha256"
   # the cache once every kernel a run needs is in it: after a run's first logged iteration
   grep -qs '^\[train\] iteration' "$work"/*.log && send_warp_cache
-  tar czf "$out/runs.tgz" -C "$work" --exclude=checkpoints --exclude='*.pid' \
+  tar czf "$out/runs.tgz" -C "$work" --exclude=checkpoints --exclude='*.pid' --exclude='*.resume.pt' \
     --exclude=warm . 2>/dev/null
   for f in "$work"/*.log; do
     [ -f "$f" ] && [ "$(basename "$f")" != warm.log ] && \
