@@ -53,6 +53,21 @@ def test_input_scale_sets_the_metric_phi_is_lipschitz_in():
         from_mapping(SASDSettings, {"discriminator": {"input_scale": [1.0, 0.0]}}, "algo")
 
 
+@pytest.mark.parametrize("env, expected", [("ambidex_box", [10.0] * 3 + [1.0] * 9), ("pointmass", [1.0, 1.0])])
+def test_default_input_scale_of_each_scene(tmp_path, env, expected):
+    """The metric phi learns in, as the train command builds it: on AMBIDEX 10 cm of box travel weighs as 1 (the
+    default since 2026-12-19, docs/results.md), on the point mass its x, y in m as they are."""
+    from hydra import compose, initialize_config_dir
+
+    from safe_skills.commands.train import build_runner
+    from safe_skills.paths import config_dir
+
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=[f"env={env}", "+experiment=sasd_eps005", "env.num_envs=2", "device=cpu"])
+    runner = build_runner(cfg, tmp_path / "run")
+    assert runner.alg.discovery.discriminator.input_scale.tolist() == expected
+
+
 def test_reward_matches_hand_computation():
     disc = SkillDiscriminator(2, 2, hidden_dims=[])  # no spectral norm: phi(s) = W s + c
     with torch.no_grad():

@@ -17,7 +17,7 @@
 #       the H100 of 2026-12-16). Carry it in a call of its own (with the bundle's half it exceeds one transfer)
 #
 # EVAL_OVERRIDES adds Hydra overrides to the eval phase (e.g. "eval.goal.learned.batch_size=8192" for 4,096 worlds).
-# SKILL_OVERRIDES adds Hydra overrides to both skill runs (e.g. "algo.discriminator.input_scale=[10,10,10,1,1,1,1,1,1,1,1,1]").
+# SKILL_OVERRIDES adds Hydra overrides to both skill runs (e.g. "algo.discriminator.input_scale=1.0", the paper's metric, not the default since 2026-12-19).
 # Skills come from this machine's skill runs, else from SKILLS_SASD / SKILLS_SD (slim checkpoints, e.g. those a
 # session committed under results/checkpoints/). A plan line is `NAME TASK METHOD SEED ENV_STEPS [OVERRIDES...]`,
 # METHOD one of sasd, sd (HRL on that repertoire) or saferl. Every run uses NUM_WORLDS (default 4096) worlds.

@@ -21,7 +21,10 @@ ppo:
 discriminator:          # phi on the 12-value box pose, 4 x 256
   hidden_dims: [256, 256, 256, 256]
   objective: lsd        # lsd (the paper's: spectrally normalised, 1-Lipschitz phi) or metra (METRA's dual constraint)
-  input_scale: 1.0      # multiplies phi's input, one value or one per input ([x, y, z, R00..R22] on AMBIDEX): LSD's metric
+  # multiplies phi's input, one value or one per input ([x, y, z, R00..R22] on AMBIDEX): LSD's metric. 10 cm of box
+  # travel weighs as 1 (as about 0.7 rad of yaw); 1.0 is the paper's, where phi hardly sees the box's position
+  # (docs/results.md, "input_scale with the present defaults"). env=pointmass sets 1.0
+  input_scale: [10, 10, 10, 1, 1, 1, 1, 1, 1, 1, 1, 1]
   learning_rate: 0.0001
   num_epochs: 2
   num_mini_batches: 4

@@ -33,5 +33,6 @@ value:
 algo:
   discriminator:
     hidden_dims: [64, 64]
+    input_scale: 1.0    # the point's x, y in m: one metric already
   safety_critic:
     hidden_dims: [128, 128]

@@ -31,7 +31,8 @@ class DiscriminatorSettings:
     input_scale: float | list[float] = 1.0
     """Multiplies phi's input (one value, or one per input: on AMBIDEX the box's x, y, z in m, then its rotation
     matrix): the metric in which LSD measures how far a skill travels. 1: the paper's, in which 10 cm of box
-    position weighs as little as 0.07 rad of yaw."""
+    position weighs as little as 0.07 rad of yaw; ``conf/algo/sasd.yaml`` sets [10, 10, 10, 1, ...] for AMBIDEX
+    (10 cm as 1), ``conf/env/pointmass.yaml`` 1."""
     learning_rate: float = 1e-4
     num_epochs: int = 2
     """Passes over each rollout per update."""

@@ -52,6 +52,7 @@ class SASDRunner(OnPolicyRunner):
     """
 
     tag = "[train]"
+    episode_length_key = "env.episode_length"  # the key named while no episode has finished yet
 
     def __init__(self, env, train_cfg: dict, run_dir: Path, device: str, fingerprint: dict, skill_sampler=None,
                  run_config: dict | None = None, verbose: bool = False, summary_every: int | None = None,
@@ -285,7 +286,7 @@ class SASDRunner(OnPolicyRunner):
         if short:
             return ("safety rate", "- (no episode finished yet)")
         length = getattr(self.env.unwrapped, "max_episode_length", "?")
-        return ("safety rate", f"- (no episode finished yet: needs env.episode_length = {length} steps)")
+        return ("safety rate", f"- (no episode finished yet: needs {self.episode_length_key} = {length} steps)")
 
     @staticmethod
     def _other_stats(stats: dict, shown: set[str]) -> list[Field]:

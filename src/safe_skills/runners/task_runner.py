@@ -10,6 +10,7 @@ class TaskRunner(SASDRunner):
     """The SASD runner (atomic checkpoints, resume, Ctrl-C save) for a downstream task (HRL or SafeRL)."""
 
     tag = "[hrl]"
+    episode_length_key = "task.episode_length"
 
     def env_safety_stats(self) -> dict:
         """The env's safety statistics and the task's episode outcomes (success, final errors, reward per step)."""
