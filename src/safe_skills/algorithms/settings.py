@@ -28,11 +28,11 @@ class DiscriminatorSettings:
     spectral normalisation) or ``metra`` (METRA's dual constraint ||phi(s') - phi(s)|| <= 1)."""
     hidden_dims: list[int] = field(default_factory=lambda: [256, 256, 256, 256])
     """phi's hidden layers (paper IV-D: 4 x 256)."""
-    input_scale: float | list[float] = 1.0
+    input_scale: float | list[float] = field(default_factory=lambda: [10.0] * 3 + [1.0] * 9)
     """Multiplies phi's input (one value, or one per input: on AMBIDEX the box's x, y, z in m, then its rotation
-    matrix): the metric in which LSD measures how far a skill travels. 1: the paper's, in which 10 cm of box
-    position weighs as little as 0.07 rad of yaw; ``conf/algo/sasd.yaml`` sets [10, 10, 10, 1, ...] for AMBIDEX
-    (10 cm as 1), ``conf/env/pointmass.yaml`` 1."""
+    matrix): the metric in which LSD measures how far a skill travels. The default is AMBIDEX's (10 cm of box travel
+    as 1; docs/results.md); 1 is the paper's, in which 10 cm of box position weighs as little as 0.07 rad of yaw,
+    and what ``conf/env/pointmass.yaml`` sets for the point's two coordinates."""
     learning_rate: float = 1e-4
     num_epochs: int = 2
     """Passes over each rollout per update."""

@@ -1,0 +1,65 @@
+#!/usr/bin/env python3
+"""How far, and which way, a repertoire turns the box within a downstream episode (issue 19's reach question).
+
+    python tools/skill_yaw_reach.py CHECKPOINT [--worlds 128] [--horizon 250] [--switch-every 250 10] [--device cpu]
+
+Runs the frozen skills of a `safe-skills train` checkpoint (mean actions, skills drawn from the prior) from a reset
+for ``--horizon`` control steps, switched every k steps for each k of ``--switch-every``, and prints per k: the
+final yaw change of the box (mean magnitude, share positive, quantiles), the unwrapped total turn, the share of 72
+yaw goals around the circle that some world's end lies within 0.35 rad of (the orientation task's tolerance), and
+the safety rate over the horizon.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import torch
+from omegaconf import OmegaConf
+
+
+def wrap(angle: torch.Tensor) -> torch.Tensor:
+    """Angles into [-pi, pi)."""
+    return torch.remainder(angle + math.pi, 2 * math.pi) - math.pi
+
+
+def main() -> None:
+    """Parse the arguments, run the rollouts, print one line per switching interval."""
+    from safe_skills.envs.factory import make_env
+    from safe_skills.evaluation.rollouts import run_skill_rollouts
+    from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("checkpoint")
+    parser.add_argument("--worlds", type=int, default=128)
+    parser.add_argument("--horizon", type=int, default=250, help="control steps (the task's episode length)")
+    parser.add_argument("--switch-every", type=int, nargs="+", default=[250, 10])
+    parser.add_argument("--tolerance", type=float, default=0.35, help="rad: a goal counts as reached within this")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--seed", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    ckpt = read_skill_checkpoint(args.checkpoint)
+    cfg = OmegaConf.create(ckpt.run_config)
+    cfg.env.num_envs, cfg.env.episode_length = args.worlds, args.horizon + 1
+    env = make_env(cfg, args.device, seed=0)
+    skills = FrozenSkills(ckpt, args.device)
+    goals = torch.linspace(-math.pi, math.pi, 73, device=env.device)[:-1]
+    for k in args.switch_every:
+        record = run_skill_rollouts(env, skills, k, args.horizon, seed=args.seed, record_box=True)
+        rot = record.box_rotations
+        yaw = torch.atan2(rot[:, :, 1, 0], rot[:, :, 0, 0])  # (H + 1, N)
+        final = wrap(yaw[-1] - yaw[0])
+        total = wrap(yaw[1:] - yaw[:-1]).sum(0)
+        reached = (wrap(goals[:, None] - final[None]).abs().min(1).values < args.tolerance).float().mean()
+        q = torch.quantile(final, torch.tensor([0.05, 0.25, 0.5, 0.75, 0.95], device=final.device))
+        print(f"switched every {k}: final yaw change |mean| {final.abs().mean():.2f} rad, positive in "
+              f"{(final > 0).float().mean():.2f}, quantiles 5/25/50/75/95 % {[round(float(v), 2) for v in q]}; "
+              f"unwrapped turn from {total.min():.2f} to {total.max():.2f} rad; yaw goals within {args.tolerance} rad "
+              f"of some world's end: {reached:.2f}; safety {record.safety_rate(args.horizon):.3f} "
+              f"({args.worlds} worlds, {args.horizon} steps)", flush=True)
+
+
+if __name__ == "__main__":
+    main()
