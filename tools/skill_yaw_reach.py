@@ -19,15 +19,11 @@ import torch
 from omegaconf import OmegaConf
 
 
-def wrap(angle: torch.Tensor) -> torch.Tensor:
-    """Angles into [-pi, pi)."""
-    return torch.remainder(angle + math.pi, 2 * math.pi) - math.pi
-
-
 def main() -> None:
     """Parse the arguments, run the rollouts, print one line per switching interval."""
-    from safe_skills.envs.factory import make_env
+    from safe_skills.commands.eval import build_eval_env
     from safe_skills.evaluation.rollouts import run_skill_rollouts
+    from safe_skills.rotations import wrap_angle, yaw_of
     from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -41,18 +37,15 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     ckpt = read_skill_checkpoint(args.checkpoint)
-    cfg = OmegaConf.create(ckpt.run_config)
-    cfg.env.num_envs, cfg.env.episode_length = args.worlds, args.horizon + 1
-    env = make_env(cfg, args.device, seed=0)
+    env = build_eval_env(ckpt, OmegaConf.create({"env": {"num_envs": args.worlds}, "seed": 0}), args.device, args.horizon)
     skills = FrozenSkills(ckpt, args.device)
     goals = torch.linspace(-math.pi, math.pi, 73, device=env.device)[:-1]
     for k in args.switch_every:
         record = run_skill_rollouts(env, skills, k, args.horizon, seed=args.seed, record_box=True)
-        rot = record.box_rotations
-        yaw = torch.atan2(rot[:, :, 1, 0], rot[:, :, 0, 0])  # (H + 1, N)
-        final = wrap(yaw[-1] - yaw[0])
-        total = wrap(yaw[1:] - yaw[:-1]).sum(0)
-        reached = (wrap(goals[:, None] - final[None]).abs().min(1).values < args.tolerance).float().mean()
+        yaw = yaw_of(record.box_rotations)  # (H + 1, N)
+        final = wrap_angle(yaw[-1] - yaw[0])
+        total = wrap_angle(yaw[1:] - yaw[:-1]).sum(0)
+        reached = (wrap_angle(goals[:, None] - final[None]).abs().min(1).values < args.tolerance).float().mean()
         q = torch.quantile(final, torch.tensor([0.05, 0.25, 0.5, 0.75, 0.95], device=final.device))
         print(f"switched every {k}: final yaw change |mean| {final.abs().mean():.2f} rad, positive in "
               f"{(final > 0).float().mean():.2f}, quantiles 5/25/50/75/95 % {[round(float(v), 2) for v in q]}; "

@@ -2,7 +2,19 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
+
+
+def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
+    """Angles (rad) wrapped into [-pi, pi)."""
+    return torch.remainder(angle + math.pi, 2 * math.pi) - math.pi
+
+
+def yaw_of(rotation: torch.Tensor) -> torch.Tensor:
+    """Yaw about +z (rad) of rotation matrices (..., 3, 3)."""
+    return torch.atan2(rotation[..., 1, 0], rotation[..., 0, 0])
 
 
 def rotation_angle(r_a: torch.Tensor, r_b: torch.Tensor) -> torch.Tensor:

@@ -183,7 +183,7 @@ def _slug(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", label).strip("_")
 
 
-def _build_env(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, horizon: int):
+def build_eval_env(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, horizon: int):
     """The training scene of the checkpoint, with ``env.num_envs`` worlds and an episode longer than ``horizon``."""
     run_cfg = OmegaConf.create(ckpt.run_config)
     run_cfg.env.num_envs = cfg.env.num_envs
@@ -208,7 +208,7 @@ def evaluate_checkpoint(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, out
     print(f"[eval] {ckpt.label}: {ckpt.path} (iteration {ckpt.payload.get('iter')}), T_train = {t_train}, "
           f"n_train = {n_train}, horizon {horizon}", flush=True)
     skills = FrozenSkills(ckpt, device)
-    env = _build_env(ckpt, cfg, device, horizon)
+    env = build_eval_env(ckpt, cfg, device, horizon)
     print(f"[eval] {env.num_envs} worlds on {device}", flush=True)
     result: dict = {
         "checkpoint": str(ckpt.path), "label": ckpt.label, "iteration": ckpt.payload.get("iter"),

@@ -12,6 +12,7 @@ from typing import Any, Callable
 
 import torch
 
+from safe_skills.rotations import yaw_of
 from safe_skills.skills.goal_to_skill import (FitReport, GoalSkillSelector, GoalToSkillCfg, OutcomeSamples,
                                               SkillOutcomeModel, fit_outcome_model, outcome_samples)
 from safe_skills.skills.skill_policy import FrozenSkills
@@ -20,7 +21,7 @@ from safe_skills.skills.skill_sampler import sample_unit_sphere
 
 def box_goal_features(box_pose: torch.Tensor) -> torch.Tensor:
     """(N, 3) the box's x, y and yaw (about +z, from the row-major rotation matrix) of 12-value box poses."""
-    return torch.stack([box_pose[:, 0], box_pose[:, 1], torch.atan2(box_pose[:, 6], box_pose[:, 3])], dim=-1)
+    return torch.stack([box_pose[:, 0], box_pose[:, 1], yaw_of(box_pose[:, 3:].reshape(-1, 3, 3))], dim=-1)
 
 
 def point_goal_features(position: torch.Tensor) -> torch.Tensor:

@@ -17,7 +17,6 @@ AMBIDEX box scene phi hardly sees the box's position (docs/results.md). Here the
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -25,6 +24,7 @@ import torch
 from torch import nn
 
 from safe_skills.config_utils import ConfigError, require
+from safe_skills.rotations import wrap_angle
 from safe_skills.skills.skill_sampler import sample_unit_sphere
 
 
@@ -130,8 +130,7 @@ class OutcomeSamples:
 def feature_change(later: torch.Tensor, earlier: torch.Tensor, angular: torch.Tensor) -> torch.Tensor:
     """``later - earlier``, with the ``angular`` features' differences wrapped into [-pi, pi)."""
     change = later - earlier
-    wrapped = torch.remainder(change + math.pi, 2 * math.pi) - math.pi
-    return torch.where(angular, wrapped, change)
+    return torch.where(angular, wrap_angle(change), change)
 
 
 def outcome_samples(states: torch.Tensor, next_states: torch.Tensor, features: torch.Tensor,
