@@ -7,7 +7,9 @@ Runs the frozen skills of a `safe-skills train` checkpoint (mean actions, skills
 for ``--horizon`` control steps, switched every k steps for each k of ``--switch-every``, and prints per k: the
 final yaw change of the box (mean magnitude, share positive, quantiles), the unwrapped total turn, the share of 72
 yaw goals around the circle that some world's end lies within 0.35 rad of (the orientation task's tolerance), and
-the safety rate over the horizon.
+the safety rate over the horizon; then when the turning happens (the median and 95th percentile of the yaw change
+after 25, 50, 100 steps and at the end) and how many worlds end with a joint beyond ``--near-limit`` of its
+half-range from the middle (``q_norm``; the safety bound is 0.95), with the joints most often so.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from omegaconf import OmegaConf
 def main() -> None:
     """Parse the arguments, run the rollouts, print one line per switching interval."""
     from safe_skills.commands.eval import build_eval_env
+    from safe_skills.envs.kernels import JOINTS_START
     from safe_skills.evaluation.rollouts import run_skill_rollouts
     from safe_skills.rotations import wrap_angle, yaw_of
     from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
@@ -32,6 +35,7 @@ def main() -> None:
     parser.add_argument("--horizon", type=int, default=250, help="control steps (the task's episode length)")
     parser.add_argument("--switch-every", type=int, nargs="+", default=[250, 10])
     parser.add_argument("--tolerance", type=float, default=0.35, help="rad: a goal counts as reached within this")
+    parser.add_argument("--near-limit", type=float, default=0.9, help="|q_norm| counted as near a joint limit")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
@@ -52,6 +56,17 @@ def main() -> None:
               f"unwrapped turn from {total.min():.2f} to {total.max():.2f} rad; yaw goals within {args.tolerance} rad "
               f"of some world's end: {reached:.2f}; safety {record.safety_rate(args.horizon):.3f} "
               f"({args.worlds} worlds, {args.horizon} steps)", flush=True)
+        change = wrap_angle(yaw - yaw[:1]).abs()
+        times = sorted({t for t in (25, 50, 100) if t < args.horizon} | {args.horizon})
+        course = ", ".join(f"{t}: {change[t].median():.2f} / {torch.quantile(change[t], 0.95):.2f}" for t in times)
+        print(f"  |yaw change| median / 95 % after steps {course} rad", flush=True)
+        q_norm = env.get_observations()["policy"][:, JOINTS_START : JOINTS_START + env.num_actions].abs()
+        near = q_norm > args.near_limit
+        joints = env.describe_state()["joint_names"]
+        often = [f"{joints[j]} {near[:, j].float().mean():.2f}" for j in near.float().mean(0).argsort(descending=True)[:3]
+                 if near[:, j].any()]
+        print(f"  at the end, worlds with a joint beyond {args.near_limit} of its half-range: "
+              f"{near.any(1).float().mean():.2f} ({', '.join(often) or 'none'})", flush=True)
 
 
 if __name__ == "__main__":
