@@ -37,8 +37,8 @@ ifeq ($(HAVE_NVIDIA),yes)
 	$(BIN)/python -m pip install --quiet "$(TORCH_SPEC)"
 else
 	@echo "no NVIDIA driver found: installing the CPU build of torch from $(TORCH_CPU_INDEX)"
-	$(BIN)/python -m pip install --quiet --no-deps "$(TORCH_SPEC)" --index-url $(TORCH_CPU_INDEX) \
-		|| $(BIN)/python -m pip install --quiet --no-deps torch --index-url $(TORCH_CPU_INDEX)
+	$(BIN)/python -m pip install --quiet --no-deps --retries 1 "$(TORCH_SPEC)" --index-url $(TORCH_CPU_INDEX) \
+		|| $(BIN)/python -m pip install --quiet --no-deps --retries 1 torch --index-url $(TORCH_CPU_INDEX)
 endif
 	$(BIN)/python -m pip install --quiet -e ".[test]"
 	@touch $@
