@@ -32,6 +32,7 @@ eval:
     horizon: null            # control steps to reach a goal (null: the longest horizon, horizon_factor x T_train)
     position_range: 0.15     # goal x, y uniform within +-this of the box's start (m), on the table
     yaw_range: 3.141592653589793  # goal yaw uniform within +-this (rad)
+    yaw_reference: start     # the yaw is drawn around the box's start yaw (start) or the world's x axis (world; the box starts at a random quarter turn)
     position_tolerance: 0.05 # success: final box position within this of the goal (m)
     rotation_tolerance: 0.35 # pose success also needs the final rotation within this of the goal (rad)
     learned:                 # method=learned: f(s, z) -> the box's x, y, yaw change after h steps of z (and the state after the last h), fitted on the skills' own outcomes

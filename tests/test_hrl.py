@@ -117,6 +117,24 @@ def test_tasks_are_refused_on_the_other_scene():
         task_settings({"name": "reach", "goal_radius": 0.3, "min_goal_radius": 0.5}, "pointmass")
 
 
+def test_goal_yaw_is_drawn_around_the_start_yaw_unless_the_world_frame_is_asked_for():
+    # boxes start at quarter turns (env.reset.box_yaw_quarter_turns): the turn to do must stay within yaw_range
+    start_yaw = torch.tensor([0.0, math.pi / 2, math.pi, -math.pi / 2]).repeat(256)
+    start = _pose(torch.tensor([[0.4, 0.0, -0.1]]).repeat(1024, 1), yaw_rotation(start_yaw))
+    around_start = BoxTask(TaskCfg(name="orientation", yaw_range=0.5), 1024, "cpu", seed=1)
+    around_start.resample(start)
+    turn = around_start.errors(start)["rotation_error"]
+    assert float(turn.max()) <= 0.5 + 1e-5 and float(turn.max()) > 0.45  # uniform in +-0.5 around each start
+    world = BoxTask(TaskCfg(name="orientation", yaw_range=0.5, yaw_reference="world"), 1024, "cpu", seed=1)
+    world.resample(start)
+    turn = world.errors(start)["rotation_error"]
+    assert float(turn.max()) > math.pi - 0.5 - 1e-3  # the box at pi, the goal near 0: nearly a half turn
+    assert torch.allclose(turn[2::4], math.pi - world.errors(_pose(start[:, :3], torch.eye(3).repeat(1024, 1, 1)))
+                          ["rotation_error"][2::4], atol=1e-4)
+    with pytest.raises(ConfigError, match="task.yaw_reference"):
+        TaskCfg(name="orientation", yaw_reference="table")
+
+
 def test_unknown_task_is_refused():
     with pytest.raises(ConfigError, match="task='push' is not allowed"):
         TaskCfg(name="push")

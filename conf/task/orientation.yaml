@@ -2,6 +2,7 @@
 name: orientation
 position_range: 0.15          # goal positions are drawn but unused by this reward
 yaw_range: 3.141592653589793  # goal yaw uniform in +-this (rad)
+yaw_reference: start         # start: yaw_range around the box's start yaw; world: around the world x axis (the box starts at a random quarter turn: the former behaviour)
 position_tolerance: 0.05      # m (pose task)
 rotation_tolerance: 0.35      # rad (20 degrees)
 position_weight: 5.0          # pose task only

@@ -2,6 +2,7 @@
 name: pose
 position_range: 0.15          # m
 yaw_range: 3.141592653589793  # rad
+yaw_reference: start         # start: yaw_range around the box's start yaw; world: around the world x axis (the box starts at a random quarter turn: the former behaviour)
 position_tolerance: 0.05      # m
 rotation_tolerance: 0.35      # rad
 position_weight: 5.0          # per m: 0.2 m of error weighs as much as 1 rad

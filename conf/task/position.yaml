@@ -2,6 +2,7 @@
 name: position
 position_range: 0.15          # goal x, y uniform within +-this of the box's start (m)
 yaw_range: 3.141592653589793  # drawn but unused by the reward
+yaw_reference: start         # start: yaw_range around the box's start yaw; world: around the world x axis (the box starts at a random quarter turn: the former behaviour)
 position_tolerance: 0.05      # m
 rotation_tolerance: 0.35      # rad (pose task)
 position_weight: 5.0          # pose task only

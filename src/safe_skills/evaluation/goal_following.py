@@ -52,7 +52,7 @@ def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horiz
     """Success and errors of heading for a box goal per world for ``horizon`` steps, from a reset.
 
     Goals are drawn as the pose task draws them (x, y around the start, yaw; ``goal_cfg`` gives
-    ``position_range``, ``yaw_range`` and the tolerances) and scored by its errors; the skill is re-chosen
+    ``position_range``, ``yaw_range``, ``yaw_reference`` and the tolerances) and scored by its errors; the skill is re-chosen
     every ``replan_every`` steps, by METRA's rule, or by ``selector`` (the learned map) when given. ``kind`` is
     ``position`` (the goal's rotation is the box's current one; the learned map scores the position alone) or
     ``pose`` (the learned map scores the position in units of the position tolerance plus the yaw in units of the
@@ -61,7 +61,8 @@ def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horiz
     start = env.reset()["box_pose"].clone()
     n = env.num_envs
     task = BoxTask(TaskCfg(name="pose", position_range=float(goal_cfg.position_range),
-                           yaw_range=float(goal_cfg.yaw_range), position_tolerance=float(goal_cfg.position_tolerance),
+                           yaw_range=float(goal_cfg.yaw_range), yaw_reference=str(goal_cfg.yaw_reference),
+                           position_tolerance=float(goal_cfg.position_tolerance),
                            rotation_tolerance=float(goal_cfg.rotation_tolerance)), n, env.device, seed=seed)
     task.resample(start)
     goal = task.goal.clone()  # [p_g, R_g]: a 12-value box pose

@@ -5,7 +5,9 @@
   pose         both: distance position_weight ||p - p_g|| + rotation_weight theta(R, R_g)
 
 A goal is drawn at every reset of a world: position uniform within +-``position_range`` of the box's start
-in x and y (same height: the box rests on the table), yaw uniform in +-``yaw_range``. An episode succeeds
+in x and y (same height: the box rests on the table), yaw uniform in +-``yaw_range`` of the box's start yaw
+(``yaw_reference: start``; ``world``: of the world's x axis, whatever quarter turn the box started at, so that
+the turn still to do is spread over the whole circle for any ``yaw_range`` >= pi/4). An episode succeeds
 when, at its last step, the distance is within the tolerance(s) of the task. The scene a box task reads is
 the 12-value box pose (position, row-major rotation matrix), the env's ``box_pose`` group.
 """
@@ -18,10 +20,11 @@ from dataclasses import dataclass
 import torch
 
 from safe_skills.config_utils import ConfigError, require
-from safe_skills.rotations import rotation_angle, yaw_rotation
+from safe_skills.rotations import rotation_angle, yaw_of, yaw_rotation
 from safe_skills.tasks.goal_task import GoalTask, GoalTaskCfg
 
 TASKS = ("orientation", "position", "pose")
+YAW_REFERENCES = ("start", "world")
 
 
 @dataclass
@@ -32,7 +35,11 @@ class TaskCfg(GoalTaskCfg):
     position_range: float = 0.15
     """Goal x, y within +-this (m) of the box's start position."""
     yaw_range: float = math.pi
-    """Goal yaw within +-this (rad)."""
+    """Goal yaw within +-this (rad) of ``yaw_reference``."""
+    yaw_reference: str = "start"
+    """``start``: the goal yaw is the box's start yaw plus the draw, as goal positions are drawn around its start;
+    ``world``: the draw itself (the box starts at a random quarter turn, so the turn to do is up to pi whatever
+    ``yaw_range``; the behaviour before 2026-12-20)."""
     position_tolerance: float = 0.05
     """Success: final box position within this of the goal (m)."""
     rotation_tolerance: float = 0.35
@@ -48,6 +55,8 @@ class TaskCfg(GoalTaskCfg):
         super().__post_init__()
         require(0.0 <= self.position_range <= 0.3, "task.position_range", self.position_range, "metres in [0, 0.3]")
         require(0.0 <= self.yaw_range <= math.pi, "task.yaw_range", self.yaw_range, "radians in [0, pi]")
+        require(self.yaw_reference in YAW_REFERENCES, "task.yaw_reference", self.yaw_reference,
+                " or ".join(YAW_REFERENCES))
         require(self.position_tolerance > 0, "task.position_tolerance", self.position_tolerance, "a length > 0")
         require(self.rotation_tolerance > 0, "task.rotation_tolerance", self.rotation_tolerance, "an angle > 0")
         require(self.position_weight >= 0 and self.rotation_weight >= 0, "task.position_weight/rotation_weight",
@@ -81,6 +90,8 @@ class BoxTask(GoalTask):
         position = box_pose[:, :3].clone()
         position[:, :2] += offset
         yaw = (torch.rand(n, generator=self.generator, device=self.device) * 2 - 1) * self.cfg.yaw_range
+        if self.cfg.yaw_reference == "start":
+            yaw = yaw + yaw_of(box_pose[:, 3:12].reshape(n, 3, 3))
         return torch.cat([position, yaw_rotation(yaw).reshape(n, 9)], dim=-1)
 
     def set_goals(self, position: torch.Tensor, rotation: torch.Tensor) -> None:
