@@ -202,3 +202,7 @@ def test_eval_bad_input_gives_clear_errors(skill_checkpoint, tmp_path):
                    f"hydra.run.dir={tmp_path / 'f'}", cwd=tmp_path)
     assert proc.returncode == 2 and "eval.goal.learned.plan_depth=3 is not allowed: expected 1 or 2" in proc.stderr
     assert "Traceback" not in proc.stderr
+    proc = run_cli("eval", f"checkpoint={skill_checkpoint}", "device=cpu", "eval.goal.yaw_reference=table",
+                   f"hydra.run.dir={tmp_path / 'g'}", cwd=tmp_path)
+    assert proc.returncode == 2 and "eval.goal.yaw_reference='table' is not allowed: expected start or world" in proc.stderr
+    assert "Traceback" not in proc.stderr

@@ -156,6 +156,9 @@ def _validate(cfg: DictConfig) -> None:
             e.coverage.num_skills, "an integer >= 1 or null")
     require(e.goal.position_tolerance > 0, "eval.goal.position_tolerance", e.goal.position_tolerance, "a length > 0")
     require(e.goal.rotation_tolerance > 0, "eval.goal.rotation_tolerance", e.goal.rotation_tolerance, "an angle > 0")
+    from safe_skills.tasks.box_tasks import YAW_REFERENCES
+    require(e.goal.yaw_reference in YAW_REFERENCES, "eval.goal.yaw_reference", e.goal.yaw_reference,
+            " or ".join(YAW_REFERENCES))
     replan = e.goal.replan_every
     replan = list(replan) if OmegaConf.is_list(replan) else [replan]
     require(len(replan) > 0 and all(k is None or (isinstance(k, int) and k >= 1) for k in replan),
