@@ -63,8 +63,8 @@ def main() -> None:
         q_norm = env.get_observations()["policy"][:, JOINTS_START : JOINTS_START + env.num_actions].abs()
         near = q_norm > args.near_limit
         joints = env.describe_state()["joint_names"]
-        often = [f"{joints[j]} {near[:, j].float().mean():.2f}" for j in near.float().mean(0).argsort(descending=True)[:3]
-                 if near[:, j].any()]
+        share = near.float().mean(0)  # per joint: the worlds near its limit
+        often = [f"{joints[j]} {share[j]:.2f}" for j in share.argsort(descending=True)[:3] if share[j] > 0]
         print(f"  at the end, worlds with a joint beyond {args.near_limit} of its half-range: "
               f"{near.any(1).float().mean():.2f} ({', '.join(often) or 'none'})", flush=True)
 

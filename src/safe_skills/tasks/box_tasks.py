@@ -91,7 +91,7 @@ class BoxTask(GoalTask):
         position[:, :2] += offset
         yaw = (torch.rand(n, generator=self.generator, device=self.device) * 2 - 1) * self.cfg.yaw_range
         if self.cfg.yaw_reference == "start":
-            yaw = yaw + yaw_of(box_pose[:, 3:12].reshape(n, 3, 3))
+            yaw = yaw + yaw_of(box_pose[:, 3:].reshape(n, 3, 3))
         return torch.cat([position, yaw_rotation(yaw).reshape(n, 9)], dim=-1)
 
     def set_goals(self, position: torch.Tensor, rotation: torch.Tensor) -> None:
