@@ -21,14 +21,14 @@ NOISE_FREE_RESET = ResetCfg(joint_noise=0.0, box_x_noise=0.0, box_y_noise=0.0, b
 
 
 def make_env(num_envs: int = 4, seed: int = 0, deterministic_reset: bool = False, action: str = "impedance",
-             decimation: int | None = None, physics_hz: float | None = None, episode_length: int | None = None,
+             action_cfg: ActionCfg | None = None, decimation: int | None = None, physics_hz: float | None = None, episode_length: int | None = None,
              **safety_overrides):
     """An AmbidexBoxEnv on the CPU with the default scene unless told (imported lazily: collection stays fast)."""
     from safe_skills.envs.ambidex_box_env import AmbidexBoxEnv
     from safe_skills.envs.safety import SafetyCfg
 
     env_kwargs = {"num_envs": num_envs, "reset": NOISE_FREE_RESET if deterministic_reset else ResetCfg(),
-                  "action": ActionCfg(type=action)}
+                  "action": action_cfg or ActionCfg(type=action)}
     if decimation is not None:
         env_kwargs["decimation"] = decimation
     if episode_length is not None:

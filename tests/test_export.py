@@ -130,6 +130,7 @@ def test_ambidex_skills_export_with_the_env_constants_they_act_under(skill_check
     assert state["names"][18] == "q_norm/right_j1" and state["names"][-1] == "qd_norm/left_j7"
     assert described["output"]["action"]["names"] == mapping["names"] == state["joint_names"]
     assert len(mapping["names"]) == skills.num_actions == 14 and mapping["type"] == "impedance"
+    assert mapping["target_reference"] == "home" and "q_home +" in mapping["law"]
     cfg = OmegaConf.create(read_skill_checkpoint(skill_checkpoint).run_config)
     cfg.env.num_envs = 1
     env = make_env(cfg, "cpu")

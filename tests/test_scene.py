@@ -73,6 +73,35 @@ def test_impedance_law_holds_home_and_tracks_a_target_like_its_stiffness():
     assert np.all(np.abs(tau) <= env.spec.effort_limit + 1e-6)
 
 
+def test_impedance_steps_from_the_current_position_keep_a_held_action_moving():
+    """target_reference=current: q* = q + a * delta each control step, so a held action is a steady joint speed."""
+    from safe_skills.envs.ambidex_box_cfg import ActionCfg
+
+    env = make_env(num_envs=2, deterministic_reset=True, action_cfg=ActionCfg(target_range=0.05,
+                                                                             target_reference="current"))
+    j = J("right_j4")
+    delta = 0.05 * 0.5 * (env.spec.upper[j] - env.spec.lower[j])
+    actions = torch.zeros(2, 14)
+    actions[1, j] = -1.0
+    qs = []
+    with torch.inference_mode():
+        for _ in range(50):  # 2 s
+            env.step(actions)
+            qs.append(env._views["joint_q"].numpy()[:, env.layout.robot_q_start + j].copy())
+    qs = np.array(qs)
+    assert np.abs(qs[:, 0] - HOME_POSE[j]).max() < 1e-3  # zero action: the joint stays where it is
+    moved = HOME_POSE[j] - qs[:, 1]
+    # the law's steady speed: Kp (delta - v dt / 2) = (Kd + c) v, c the joint's own damping (sim.joint_damping);
+    # the rest of the arm, held by its own impedance, gives a little (measured: 0.22 rad/s against 0.28)
+    kp, kd, dt = env.stiffness[j], env.damping[j] + env.sim_cfg.joint_damping, env.control_dt
+    speed = kp * delta / (kd + kp * dt / 2)
+    second = moved[49] - moved[24]  # the second second: at steady speed, no settling
+    assert 0.6 * speed < second < 1.2 * speed
+    assert moved[49] > 5 * delta  # an absolute target of the same action would have stopped after one delta
+    with pytest.raises(ValueError, match="env.action.target_reference"):
+        ActionCfg(target_reference="here")
+
+
 def test_impedance_torque_saturates_at_the_effort_limit_and_is_logged():
     env = make_env(num_envs=1, deterministic_reset=True)
     with torch.inference_mode():

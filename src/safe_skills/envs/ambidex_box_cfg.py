@@ -71,16 +71,22 @@ class ResetCfg:
                 "radians in [0, pi]")
 
 
+TARGET_REFERENCES = ("home", "current")
+
+
 @dataclass
 class ActionCfg:
     """How an action a in [-1, 1]^14 becomes joint torques (``env.action.type``).
 
-    ``impedance`` (default): a moves each joint's equilibrium, q* = clip(q_home + a * target_range * half_range,
-    lower, upper), and the torque tau = clamp(Kp (q* - q) - Kd qd, -effort, effort) is evaluated at every
+    ``impedance`` (default): a moves each joint's equilibrium, q* = clip(q_ref + a * target_range * half_range,
+    lower, upper), set once per control step, and the torque tau = clamp(Kp (q* - q) - Kd qd, -effort, effort) is evaluated at every
     physics step; Kp = I_j (2 pi stiffness_hz)^2 and Kd = 2 damping_ratio I_j (2 pi stiffness_hz) from each
     joint's effective inertia I_j at the home pose (armature included), or the given ``stiffness``. The
     clamped torque is what the robot applies and what contacts feel: force control through a joint
-    impedance law, as on a torque-controlled arm.
+    impedance law, as on a torque-controlled arm. ``target_reference`` picks q_ref: ``home`` (default) makes an
+    action an absolute posture, so a held action settles at one; ``current`` (the joint's position at the start of
+    the control step) makes it a step from where the joint is, so a held action keeps the joint moving at about
+    pi stiffness_hz target_range half_range rad/s (steady state of the law), until a limit or contact stops it.
 
     ``torque``: tau = a * effort, held over the policy step (the scene's original action space).
     """
@@ -93,12 +99,16 @@ class ActionCfg:
     stiffness: list[float] | None = None
     """14 stiffnesses (N m / rad) instead of the inertia-based ones."""
     target_range: float = 1.0
-    """a = +-1 moves the equilibrium by this fraction of the joint's half-range from home (then clipped)."""
+    """a = +-1 moves the equilibrium by this fraction of the joint's half-range from q_ref (then clipped)."""
+    target_reference: str = "home"
+    """q_ref of the impedance law: ``home`` (absolute postures) or ``current`` (steps from the present position)."""
 
     def __post_init__(self) -> None:
         require(self.type in ("impedance", "torque"), "env.action.type", self.type, "impedance or torque")
         require(0.05 <= self.stiffness_hz <= 50.0, "env.action.stiffness_hz", self.stiffness_hz, "a rate in [0.05, 50] Hz")
         require(0.0 <= self.damping_ratio <= 10.0, "env.action.damping_ratio", self.damping_ratio, "a value in [0, 10]")
+        require(self.target_reference in TARGET_REFERENCES, "env.action.target_reference", self.target_reference,
+                " or ".join(TARGET_REFERENCES))
         require(0.0 < self.target_range <= 2.0, "env.action.target_range", self.target_range, "a value in (0, 2]")
         if self.stiffness is not None:
             require(len(self.stiffness) == 14 and all(k > 0 for k in self.stiffness), "env.action.stiffness",

@@ -175,6 +175,7 @@ class AmbidexBoxEnv(WarpVecEnv):
 
         zeros = lambda shape, dtype: wp.zeros(shape, dtype=dtype, device=dev)  # noqa: E731
         self._actions = zeros((n, self.num_actions), wp.float32)
+        self._targets = zeros((n, self.num_actions), wp.float32)  # the impedance law's q* for this control step
         self._rng_counter = zeros(n, wp.int32)
         self._episode_length = zeros(n, wp.int32)
         self._fault = zeros(n, wp.int32)
@@ -250,14 +251,16 @@ class AmbidexBoxEnv(WarpVecEnv):
                       if sim.motor_speed_limit else "")
         gravity = "the robot's weight is compensated separately (gravity_compensation)" \
             if sim.gravity_compensation else "no gravity compensation"
+        reference = "q_home" if a.target_reference == "home" else "q (the joint's position at the step's start)"
         if a.type == "torque":
             return {**common, "law": f"tau = clamp(a, -1, 1) * effort_limit (N m), held over the control step; "
                                      f"{speed_line}{gravity}"}
         return {
             **common,
-            "law": "q* = clip(q_home + clamp(a, -1, 1) * target_half_range, lower, upper) (rad), held over the control "
-                   "step; at every physics step tau = clamp(Kp (q* - q) - Kd qd, -effort_limit, effort_limit) (N m); "
+            "law": f"q* = clip({reference} + clamp(a, -1, 1) * target_half_range, lower, upper) (rad), set at the start "
+                   "of the control step and held over it; at every physics step tau = clamp(Kp (q* - q) - Kd qd, -effort_limit, effort_limit) (N m); "
                    f"{speed_line}{gravity}",
+            "target_reference": a.target_reference,
             "q_home": self.home_pose.tolist(),
             "target_half_range": (0.5 * a.target_range * (self.spec.upper - self.spec.lower)).tolist(),
             "lower": self.spec.lower.tolist(),
@@ -289,11 +292,15 @@ class AmbidexBoxEnv(WarpVecEnv):
                     self._actions, self._effort_limit, self._velocity_limit, speed_limited, views["joint_qd"],
                     lay.robot_qd_start, self._joint_f, self._nonfinite_actions])
             return
+        if first:
+            from_current = int(self.cfg.action.target_reference == "current")
+            wp.launch(K.impedance_target_kernel, dim=(n, self.num_actions), device=dev, inputs=[
+                self._actions, self._home_q, self._target_half_range, self._joint_lower, self._joint_upper,
+                from_current, views["joint_q"], lay.robot_q_start, self._targets, self._nonfinite_actions])
         wp.launch(K.impedance_torque_kernel, dim=(n, self.num_actions), device=dev, inputs=[
-            self._actions, self._home_q, self._target_half_range, self._joint_lower, self._joint_upper,
-            self._stiffness, self._damping, self._effort_limit, self._velocity_limit, speed_limited,
-            views["joint_q"], views["joint_qd"], lay.robot_q_start, lay.robot_qd_start, int(first),
-            self._joint_f, self._nonfinite_actions, self._saturated])
+            self._targets, self._stiffness, self._damping, self._effort_limit, self._velocity_limit, speed_limited,
+            views["joint_q"], views["joint_qd"], lay.robot_q_start, lay.robot_qd_start, self._joint_f,
+            self._saturated])
 
     def _step_kernels(self) -> None:
         n, dev = self.num_envs, self._wp_device

@@ -69,12 +69,37 @@ def apply_actions_kernel(
 
 
 @wp.kernel
-def impedance_torque_kernel(
+def impedance_target_kernel(
     actions: wp.array2d(dtype=wp.float32),
     home_q: wp.array(dtype=wp.float32),
     target_half_range: wp.array(dtype=wp.float32),
     joint_lower: wp.array(dtype=wp.float32),
     joint_upper: wp.array(dtype=wp.float32),
+    from_current: wp.int32,
+    joint_q: wp.array2d(dtype=wp.float32),
+    robot_q_start: wp.int32,
+    targets: wp.array2d(dtype=wp.float32),
+    nonfinite_actions: wp.array(dtype=wp.int32),
+):
+    """The impedance law's equilibrium for this control step (launched once, before its first physics step).
+
+    q* = clip(q_ref + clamp(a, -1, 1) * target_half_range, lower, upper), with q_ref = q_home
+    (``target_reference: home``) or the joint's position now (``current``). Non-finite actions count and act as 0.
+    """
+    w, j = wp.tid()
+    a = actions[w, j]
+    if not wp.isfinite(a):
+        a = 0.0
+        wp.atomic_add(nonfinite_actions, 0, 1)
+    reference = home_q[j]
+    if from_current != 0:
+        reference = joint_q[w, robot_q_start + j]
+    targets[w, j] = wp.clamp(reference + wp.clamp(a, -1.0, 1.0) * target_half_range[j], joint_lower[j], joint_upper[j])
+
+
+@wp.kernel
+def impedance_torque_kernel(
+    targets: wp.array2d(dtype=wp.float32),
     stiffness: wp.array(dtype=wp.float32),
     damping: wp.array(dtype=wp.float32),
     effort_limit: wp.array(dtype=wp.float32),
@@ -84,26 +109,18 @@ def impedance_torque_kernel(
     joint_qd: wp.array2d(dtype=wp.float32),
     robot_q_start: wp.int32,
     robot_qd_start: wp.int32,
-    count_nonfinite: wp.int32,
     joint_f: wp.array2d(dtype=wp.float32),
-    nonfinite_actions: wp.array(dtype=wp.int32),
     saturated: wp.array(dtype=wp.int32),
 ):
     """The joint impedance law at the current state (launched before every physics step).
 
-    q* = clip(q_home + a * target_half_range, lower, upper); tau = clamp(Kp (q* - q) - Kd qd, +-effort), then the
-    motor's torque-speed line as in :func:`apply_actions_kernel`. Saturated (world, joint) pairs are counted.
+    tau = clamp(Kp (q* - q) - Kd qd, +-effort) towards the step's equilibrium q* (:func:`impedance_target_kernel`),
+    then the motor's torque-speed line as in :func:`apply_actions_kernel`. Saturated (world, joint) pairs are counted.
     """
     w, j = wp.tid()
-    a = actions[w, j]
-    if not wp.isfinite(a):
-        a = 0.0
-        if count_nonfinite != 0:
-            wp.atomic_add(nonfinite_actions, 0, 1)
-    target = wp.clamp(home_q[j] + wp.clamp(a, -1.0, 1.0) * target_half_range[j], joint_lower[j], joint_upper[j])
     q = joint_q[w, robot_q_start + j]
     qd = joint_qd[w, robot_qd_start + j]
-    tau = stiffness[j] * (target - q) - damping[j] * qd
+    tau = stiffness[j] * (targets[w, j] - q) - damping[j] * qd
     e = effort_limit[j]
     if wp.abs(tau) > e:
         wp.atomic_add(saturated, 0, 1)

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
-"""How far, and which way, a repertoire turns the box within a downstream episode (issue 19's reach question).
+"""How far, and which way, a repertoire turns and moves the box within a downstream episode (issue 19's reach question).
 
-    python tools/skill_yaw_reach.py CHECKPOINT [--worlds 128] [--horizon 250] [--switch-every 250 10] [--device cpu]
+    python tools/skill_reach.py CHECKPOINT [--worlds 128] [--horizon 250] [--switch-every 250 10] [--device cpu]
 
 Runs the frozen skills of a `safe-skills train` checkpoint (mean actions, skills drawn from the prior) from a reset
 for ``--horizon`` control steps, switched every k steps for each k of ``--switch-every``, and prints per k: the
@@ -9,7 +9,10 @@ final yaw change of the box (mean magnitude, share positive, quantiles), the unw
 yaw goals around the circle that some world's end lies within 0.35 rad of (the orientation task's tolerance), and
 the safety rate over the horizon; then when the turning happens (the median and 95th percentile of the yaw change
 after 25, 50, 100 steps and at the end) and how many worlds end with a joint beyond ``--near-limit`` of its
-half-range from the middle (``q_norm``; the safety bound is 0.95), with the joints most often so.
+half-range from the middle (``q_norm``; the safety bound is 0.95), with the joints most often so. For the position
+task it prints the box's final displacement in the table plane (quantiles of x and y, share of worlds that moved it
+toward each of eight compass sectors), the median distance it moves per ``k`` steps, and the share of a grid of goals
+within +-``--position-range`` of the start that some world's end lies within ``--position-tolerance`` of.
 """
 
 from __future__ import annotations
@@ -35,6 +38,8 @@ def main() -> None:
     parser.add_argument("--horizon", type=int, default=250, help="control steps (the task's episode length)")
     parser.add_argument("--switch-every", type=int, nargs="+", default=[250, 10])
     parser.add_argument("--tolerance", type=float, default=0.35, help="rad: a goal counts as reached within this")
+    parser.add_argument("--position-range", type=float, default=0.15, help="m: position goals within +-this in x, y")
+    parser.add_argument("--position-tolerance", type=float, default=0.05, help="m: a position goal counts as reached")
     parser.add_argument("--near-limit", type=float, default=0.9, help="|q_norm| counted as near a joint limit")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--seed", type=int, default=1)
@@ -67,6 +72,28 @@ def main() -> None:
         often = [f"{joints[j]} {share[j]:.2f}" for j in share.argsort(descending=True)[:3] if share[j] > 0]
         print(f"  at the end, worlds with a joint beyond {args.near_limit} of its half-range: "
               f"{near.any(1).float().mean():.2f} ({', '.join(often) or 'none'})", flush=True)
+        print_position_reach(record.box_positions, k, args.position_range, args.position_tolerance)
+
+
+def print_position_reach(box_positions: torch.Tensor, k: int, half_range: float, tolerance: float) -> None:
+    """Print where the box ends in the table plane relative to its start, per world, and which goals that covers."""
+    xy = box_positions[..., :2]  # (H + 1, N, 2), world frame
+    final = xy[-1] - xy[0]
+    q = torch.tensor([0.05, 0.5, 0.95], device=xy.device)
+    qx, qy = (torch.quantile(final[:, i], q) for i in range(2))
+    angle = torch.atan2(final[:, 1], final[:, 0])
+    sector = ((angle + math.pi / 8) // (math.pi / 4)).long() % 8  # 0 = +x, 2 = +y, 4 = -x, 6 = -y
+    moved = final.norm(dim=1) > tolerance
+    shares = [float(((sector == i) & moved).float().mean()) for i in range(8)]
+    names = ["+x", "+x+y", "+y", "-x+y", "-x", "-x-y", "-y", "+x-y"]
+    per_chunk = (xy[k::k] - xy[:-k:k]).norm(dim=2).median() if xy.shape[0] > k else final.norm(dim=1).median()
+    axis = torch.linspace(-half_range, half_range, 13, device=xy.device)
+    grid = torch.stack(torch.meshgrid(axis, axis, indexing="ij"), -1).reshape(-1, 2)
+    reached = (torch.cdist(grid, final).min(1).values < tolerance).float().mean()
+    print(f"  box displacement x 5/50/95 % {[round(float(v), 3) for v in qx]} m, y {[round(float(v), 3) for v in qy]} m; "
+          f"moved over {tolerance} m toward " + ", ".join(f"{n} {v:.2f}" for n, v in zip(names, shares)) +
+          f"; median move per {k} steps {per_chunk:.3f} m; position goals within {tolerance} m of some world's end: "
+          f"{reached:.2f}", flush=True)
 
 
 if __name__ == "__main__":
