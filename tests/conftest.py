@@ -21,9 +21,11 @@ NOISE_FREE_RESET = ResetCfg(joint_noise=0.0, box_x_noise=0.0, box_y_noise=0.0, b
 
 
 def make_env(num_envs: int = 4, seed: int = 0, deterministic_reset: bool = False, action: str = "impedance",
-             action_cfg: ActionCfg | None = None, decimation: int | None = None, physics_hz: float | None = None, episode_length: int | None = None,
-             **safety_overrides):
-    """An AmbidexBoxEnv on the CPU with the default scene unless told (imported lazily: collection stays fast)."""
+             action_cfg: ActionCfg | None = None, decimation: int | None = None, physics_hz: float | None = None,
+             episode_length: int | None = None, **safety_overrides):
+    """An AmbidexBoxEnv on the CPU with the default scene unless told (imported lazily: collection stays fast).
+
+    ``action`` picks the action type with its defaults; ``action_cfg``, when given, is the whole action config."""
     from safe_skills.envs.ambidex_box_env import AmbidexBoxEnv
     from safe_skills.envs.safety import SafetyCfg
 

@@ -11,12 +11,14 @@ set -euo pipefail
 rm -rf .gpu/third1 .gpu/third2 .gpu/third3 .gpu/thirds && mkdir -p .gpu/thirds .gpu/third1 .gpu/third2 .gpu/third3
 size=$(( $(stat -c %s .gpu/part1/bundle.aa) + $(stat -c %s .gpu/part2/bundle.ab) ))
 cat .gpu/part1/bundle.aa .gpu/part2/bundle.ab | split -b $(( (size + 2) / 3 )) - .gpu/thirds/piece.
+i=0
+for suffix in aa ab ac; do  # split's names for the three pieces, in order
+  i=$((i + 1)); mv .gpu/thirds/piece.$suffix .gpu/third$i/piece.$i
+done
+rmdir .gpu/thirds
 for i in 1 2; do
-  piece=$(ls .gpu/thirds/piece.* | head -1)
-  mv "$piece" .gpu/third$i/piece.$i
   printf '#!/usr/bin/env bash\nset -e\nmkdir -p /tmp/gpu-stash && cp "$(dirname "$0")"/piece.%s /tmp/gpu-stash/ && echo "third %s stashed"\n' "$i" "$i" > .gpu/third$i/stash.sh
 done
-mv "$(ls .gpu/thirds/piece.* | head -1)" .gpu/third3/piece.3 && rmdir .gpu/thirds
 sed -e 's#cat /tmp/gpu-stash/bundle.aa "$part2/bundle.ab"#cat /tmp/gpu-stash/piece.1 /tmp/gpu-stash/piece.2 "$part2/piece.3"#' \
     -e 's#/tmp/gpu-stash/bundle.aa#/tmp/gpu-stash/piece.2#' \
     -e 's#bash .gpu/part1/stash.sh.*carry \[\\".gpu/part1\\"\]#bash .gpu/third1/stash.sh then .gpu/third2/stash.sh, each with its carry#' \

@@ -79,14 +79,15 @@ class ActionCfg:
     """How an action a in [-1, 1]^14 becomes joint torques (``env.action.type``).
 
     ``impedance`` (default): a moves each joint's equilibrium, q* = clip(q_ref + a * target_range * half_range,
-    lower, upper), set once per control step, and the torque tau = clamp(Kp (q* - q) - Kd qd, -effort, effort) is evaluated at every
-    physics step; Kp = I_j (2 pi stiffness_hz)^2 and Kd = 2 damping_ratio I_j (2 pi stiffness_hz) from each
+    lower, upper), set once per control step, and the torque tau = clamp(Kp (q* - q) - Kd qd, -effort, effort)
+    is evaluated at every physics step; Kp = I_j (2 pi stiffness_hz)^2 and Kd = 2 damping_ratio I_j (2 pi stiffness_hz) from each
     joint's effective inertia I_j at the home pose (armature included), or the given ``stiffness``. The
     clamped torque is what the robot applies and what contacts feel: force control through a joint
     impedance law, as on a torque-controlled arm. ``target_reference`` picks q_ref: ``home`` (default) makes an
     action an absolute posture, so a held action settles at one; ``current`` (the joint's position at the start of
-    the control step) makes it a step from where the joint is, so a held action keeps the joint moving at about
-    pi stiffness_hz target_range half_range rad/s (steady state of the law), until a limit or contact stops it.
+    the control step) makes it a step from where the joint is, so a held action keeps the joint moving at a steady
+    speed (about Kp delta / (Kd + joint damping + Kp dt / 2) for a step delta; docs/env.md) until a limit or a
+    contact stops it.
 
     ``torque``: tau = a * effort, held over the policy step (the scene's original action space).
     """

@@ -120,6 +120,7 @@ class AmbidexBoxEnv(WarpVecEnv):
         self.stiffness, self.damping = impedance_gains(action, self.joint_inertia)
         self._stiffness, self._damping = arr(self.stiffness), arr(self.damping)
         self._target_half_range = arr(0.5 * action.target_range * (self.spec.upper - self.spec.lower))
+        self._target_from_current = int(action.target_reference == "current")
 
         # per-world 2-D views of Newton's flat arrays (zero-copy), for both states of the substep ping-pong
         def views(state: newton.State) -> dict[str, wp.array]:
@@ -251,14 +252,15 @@ class AmbidexBoxEnv(WarpVecEnv):
                       if sim.motor_speed_limit else "")
         gravity = "the robot's weight is compensated separately (gravity_compensation)" \
             if sim.gravity_compensation else "no gravity compensation"
-        reference = "q_home" if a.target_reference == "home" else "q (the joint's position at the step's start)"
         if a.type == "torque":
             return {**common, "law": f"tau = clamp(a, -1, 1) * effort_limit (N m), held over the control step; "
                                      f"{speed_line}{gravity}"}
+        reference = "q_home" if a.target_reference == "home" else "q (the joint's position at the step's start)"
         return {
             **common,
-            "law": f"q* = clip({reference} + clamp(a, -1, 1) * target_half_range, lower, upper) (rad), set at the start "
-                   "of the control step and held over it; at every physics step tau = clamp(Kp (q* - q) - Kd qd, -effort_limit, effort_limit) (N m); "
+            "law": f"q* = clip({reference} + clamp(a, -1, 1) * target_half_range, lower, upper) (rad), set at the "
+                   "start of the control step and held over it; at every physics step "
+                   "tau = clamp(Kp (q* - q) - Kd qd, -effort_limit, effort_limit) (N m); "
                    f"{speed_line}{gravity}",
             "target_reference": a.target_reference,
             "q_home": self.home_pose.tolist(),
@@ -293,10 +295,9 @@ class AmbidexBoxEnv(WarpVecEnv):
                     lay.robot_qd_start, self._joint_f, self._nonfinite_actions])
             return
         if first:
-            from_current = int(self.cfg.action.target_reference == "current")
             wp.launch(K.impedance_target_kernel, dim=(n, self.num_actions), device=dev, inputs=[
                 self._actions, self._home_q, self._target_half_range, self._joint_lower, self._joint_upper,
-                from_current, views["joint_q"], lay.robot_q_start, self._targets, self._nonfinite_actions])
+                self._target_from_current, views["joint_q"], lay.robot_q_start, self._targets, self._nonfinite_actions])
         wp.launch(K.impedance_torque_kernel, dim=(n, self.num_actions), device=dev, inputs=[
             self._targets, self._stiffness, self._damping, self._effort_limit, self._velocity_limit, speed_limited,
             views["joint_q"], views["joint_qd"], lay.robot_q_start, lay.robot_qd_start, self._joint_f,
