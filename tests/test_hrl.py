@@ -207,6 +207,31 @@ def test_hrl_training_leaves_the_skill_policy_unchanged(skill_checkpoint, tmp_pa
     assert runner.completed_iterations == 2
 
 
+def test_hrl_applies_the_skills_actions_as_their_training_did(skill_checkpoint, tmp_path, capsys):
+    """The downstream env takes the action law and control rate from the skills' checkpoint, whatever this run's
+    config says (skills trained under one law are other skills under another), and says what it changed."""
+    from hydra import compose, initialize_config_dir
+
+    from safe_skills.commands import hrl
+    from safe_skills.paths import config_dir
+
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose("hrl", overrides=[*SHORT, f"skills={skill_checkpoint}", "algo.num_steps_per_env=2",
+                                        "env.decimation=4", "env.action.target_reference=current",
+                                        "env.action.target_range=0.2", "env.box.mass=0.9"])
+    runner, env, _ = hrl.build(cfg, tmp_path / "run")
+    base = env.env
+    assert base.decimation == 2  # the skills' (SKILL_RUN), not this run's 4
+    assert base.cfg.action.target_reference == "home" and base.cfg.action.target_range == 1.0
+    assert base.cfg.box.mass == pytest.approx(0.9)  # the scene is the task's to change
+    printed = capsys.readouterr().out
+    assert "the skills' action law" in printed and "env.decimation: 4 -> 2" in printed
+    assert "env.action.target_reference: 'current' -> 'home'" in printed
+    assert runner.run_config["env"]["decimation"] == 2  # what a resume compares against
+    adopted, changes = hrl.with_skill_control(cfg, {"env": {"name": "pointmass", "damping": 3.0}})
+    assert changes == [] and adopted.env.decimation == 4  # another scene's settings are not mixed in
+
+
 @pytest.mark.parametrize("task", ["orientation", "position", "pose"])
 def test_two_iteration_hrl_run_of_each_task(skill_checkpoint, tmp_path, task):
     out = tmp_path / "run"

@@ -24,6 +24,34 @@ not to the SASD algorithm it runs."""
 RESUME_SECTIONS = ("env", "sim", "safety", "task", "algo")
 """Settings that define the environment, the task or the learner: a resume must keep them."""
 
+SKILL_CONTROL_KEYS = ("env.action", "env.decimation", "sim.physics_hz",  # AMBIDEX: the action law, the control rate
+                      "env.control_dt", "env.substeps", "env.force_gain", "env.damping")  # the point mass's
+"""Settings that say what a skill's action does: the downstream env takes them from the skills' checkpoint."""
+
+
+def with_skill_control(cfg: DictConfig, run_config: dict) -> tuple[DictConfig, list[str]]:
+    """``cfg`` with the :data:`SKILL_CONTROL_KEYS` of the skills' run config (those it has), and the list of
+    ``key: this run's value -> the skills'`` that changed: skills trained under one action law are other skills under
+    another, so the downstream env must apply their actions as their training did."""
+    saved = OmegaConf.create(run_config)
+    if OmegaConf.select(saved, "env.name") != OmegaConf.select(cfg, "env.name"):
+        return cfg, []  # another scene: build() reports the mismatch of states and actions
+    leaves = []
+    for key in SKILL_CONTROL_KEYS:
+        value = OmegaConf.select(saved, key, default=None)
+        if isinstance(value, DictConfig):
+            leaves += [(f"{key}.{k}", v) for k, v in OmegaConf.to_container(value, resolve=True).items()]
+        elif value is not None:
+            leaves.append((key, value))
+    cfg, changes = cfg.copy(), []
+    with open_dict(cfg):
+        for key, theirs in leaves:
+            ours = OmegaConf.select(cfg, key, default=None)
+            if ours != theirs:
+                changes.append(f"{key}: {ours!r} -> {theirs!r}")
+                OmegaConf.update(cfg, key, theirs, merge=False)
+    return cfg, changes
+
 
 def validate(cfg: DictConfig) -> list[str]:
     """Every check that needs no simulator (run before the run directory is made, and by :func:`run`).
@@ -55,7 +83,7 @@ def validate(cfg: DictConfig) -> list[str]:
     if name == "hrl":
         from safe_skills.skills.skill_policy import read_skill_checkpoint
 
-        read_skill_checkpoint(cfg.skills)
+        cfg, _ = with_skill_control(cfg, read_skill_checkpoint(cfg.skills).run_config)
     if not cfg.resume:
         return []
     return resume_differences(cfg, RESUME_SECTIONS, ("env.num_envs",), "the environment, the task or the learner")
@@ -88,6 +116,12 @@ def build(cfg: DictConfig, run_dir: Path):
     from safe_skills.tasks.registry import make_task, task_settings
     from safe_skills.tasks.task_env import HierarchicalSkillEnv, TaskConditionedEnv
 
+    skills = ckpt = None
+    if cfg.algo.get("name") == "hrl":
+        ckpt = read_skill_checkpoint(cfg.skills)
+        cfg, control_changes = with_skill_control(cfg, ckpt.run_config)
+        if control_changes:
+            print("[hrl] the skills' action law, from their checkpoint: " + "; ".join(control_changes), flush=True)
     algo = OmegaConf.to_container(cfg.algo, resolve=True)
     name = algo.pop("name", None)
     task_cfg = task_settings(cfg.task, env_name(cfg))
@@ -95,9 +129,6 @@ def build(cfg: DictConfig, run_dir: Path):
     verbose = bool(OmegaConf.select(cfg, "log.verbose", default=False))
     device = resolve_device(cfg.device, verbose)
     threads = apply_threads(cfg.threads, device)  # before the env and the networks exist
-    skills = ckpt = None
-    if name == "hrl":
-        ckpt = read_skill_checkpoint(cfg.skills)
     base_env = make_env(task_env_config(cfg, task_cfg), device)
     task = make_task(task_cfg, base_env.num_envs, device, seed=int(cfg.seed))
     num_steps = int(algo.pop("num_steps_per_env"))
