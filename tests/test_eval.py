@@ -127,6 +127,9 @@ def test_eval_follows_goals_with_the_learned_goal_to_skill_map(skill_checkpoint,
     assert 250 <= fit["num_samples"] <= 2 * 8 * 20
     assert len(fit["validation_r2"]) == 3 and all(len(row) == 3 for row in fit["validation_r2"])
     assert "[eval] goal-to-skill map:" in proc.stdout
+    for stage in ("recording 20 steps of prior skills in 8 worlds", "fitting the forward model on",
+                  "practice round 1/1: following practice goals"):  # progress while the map is built
+        assert f"[eval] goal-to-skill map: {stage}" in proc.stdout, stage
     assert "z from the learned goal-to-skill map re-planned every 4 steps" in proc.stdout
     assert "goal following (position goals, learned, re-planned every 1 steps)" in proc.stdout
 

@@ -151,7 +151,8 @@ def goal_following_runs(env, skills: FrozenSkills, goal_cfg: Any, *, n_train: in
         t0 = time.perf_counter()
         practice = box_practice_goals(goal_cfg, env.num_envs, env.device, seed=seed + 7919)
         selector, report = learn_goal_to_skill(env, skills, BOX_FEATURES, learned_cfg, steps=record_steps,
-                                               seed=seed + 31, stochastic=stochastic, practice=practice)
+                                               seed=seed + 31, stochastic=stochastic, practice=practice,
+                                               log=lambda line: print(f"[eval] goal-to-skill map: {line}", flush=True))
         fit = {"record_steps_per_world": record_steps, "practice_rounds": learned_cfg.practice_rounds,
                "plan_depth": learned_cfg.plan_depth, "seconds": round(time.perf_counter() - t0, 1), **report.as_dict()}
         r2 = report.validation_r2[-1]

@@ -7,6 +7,7 @@ rollout shows is a training sample of :class:`~safe_skills.skills.goal_to_skill.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -114,20 +115,28 @@ def record_skill_outcomes(env, skills: FrozenSkills, features: GoalFeatures, cfg
 
 
 def learn_goal_to_skill(env, skills: FrozenSkills, features: GoalFeatures, cfg: GoalToSkillCfg, *, steps: int,
-                        seed: int, stochastic: bool = False, practice: PracticeGoals | None = None
-                        ) -> tuple[GoalSkillSelector, FitReport]:
+                        seed: int, stochastic: bool = False, practice: PracticeGoals | None = None,
+                        log: Callable[[str], None] | None = None) -> tuple[GoalSkillSelector, FitReport]:
     """Record the skills' outcomes in ``env`` and fit the forward model; then, for ``cfg.practice_rounds`` rounds
     (with ``practice`` goals), follow practice goals with the map, add what it recorded and fit again. Returns the
-    selector goal following uses and the last fit's report."""
-    samples = [record_skill_outcomes(env, skills, features, cfg, steps=steps, seed=seed, stochastic=stochastic)]
+    selector goal following uses and the last fit's report. ``log`` gets a line as each stage starts (they take
+    minutes on a CPU)."""
+    say = log or (lambda line: None)
     rounds = cfg.practice_rounds if practice is not None else 0
+    t0 = time.perf_counter()
+    say(f"recording {steps} steps of prior skills in {env.num_envs} worlds")
+    samples = [record_skill_outcomes(env, skills, features, cfg, steps=steps, seed=seed, stochastic=stochastic)]
     for r in range(rounds + 1):
         model: SkillOutcomeModel
+        say(f"fitting the forward model on {sum(len(part) for part in samples):,} samples "
+            f"({time.perf_counter() - t0:.0f} s in)")
         model, report = fit_outcome_model(OutcomeSamples.concat(samples), cfg, seed=seed)
         selector = GoalSkillSelector(model, skills.skill_dim, cfg.candidates, env.device, seed=seed + r,
                                      plan_depth=cfg.plan_depth, later_candidates=cfg.later_candidates,
                                      path_cost=cfg.path_cost)
         if r < rounds:
+            say(f"practice round {r + 1}/{rounds}: following practice goals with the map for {steps} steps "
+                f"({time.perf_counter() - t0:.0f} s in)")
             samples.append(record_skill_outcomes(env, skills, features, cfg, steps=steps, seed=seed + 1 + r,
                                                  stochastic=stochastic, selector=selector, practice=practice))
     return selector, report
