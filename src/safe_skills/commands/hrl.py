@@ -13,7 +13,7 @@ from safe_skills.commands.common import (check_device, check_env_config, check_s
 from safe_skills.commands.threads import apply_threads, check_threads, threads_note
 from safe_skills.config_utils import ConfigError, check_finite_config, require
 from safe_skills.runners.budget import ENV_STEPS, ITERATIONS, TrainingBudget, check_budget_settings
-from safe_skills.runners.checkpoints import CheckpointError
+from safe_skills.runners.checkpoints import CheckpointError, flatten_config
 
 ALGOS = ("hrl", "saferl")
 
@@ -33,16 +33,10 @@ def with_skill_control(cfg: DictConfig, run_config: dict) -> tuple[DictConfig, l
     """``cfg`` with the :data:`SKILL_CONTROL_KEYS` of the skills' run config (those it has), and the list of
     ``key: this run's value -> the skills'`` that changed: skills trained under one action law are other skills under
     another, so the downstream env must apply their actions as their training did."""
-    saved = OmegaConf.create(run_config)
-    if OmegaConf.select(saved, "env.name") != OmegaConf.select(cfg, "env.name"):
+    if (run_config.get("env") or {}).get("name") != OmegaConf.select(cfg, "env.name"):
         return cfg, []  # another scene: build() reports the mismatch of states and actions
-    leaves = []
-    for key in SKILL_CONTROL_KEYS:
-        value = OmegaConf.select(saved, key, default=None)
-        if isinstance(value, DictConfig):
-            leaves += [(f"{key}.{k}", v) for k, v in OmegaConf.to_container(value, resolve=True).items()]
-        elif value is not None:
-            leaves.append((key, value))
+    leaves = [(key, value) for key, value in flatten_config(run_config).items()
+              if any(key == k or key.startswith(f"{k}.") for k in SKILL_CONTROL_KEYS)]
     cfg, changes = cfg.copy(), []
     with open_dict(cfg):
         for key, theirs in leaves:

@@ -130,11 +130,12 @@ def check_fingerprint(payload: dict, expected: dict, path: str | Path) -> None:
         raise CheckpointError(f"checkpoint {path} was written for another configuration: " + "; ".join(diffs))
 
 
-def _flatten(tree: Any, prefix: str = "") -> dict[str, Any]:
+def flatten_config(tree: Any, prefix: str = "") -> dict[str, Any]:
+    """A nested run config as ``{dotted.key: leaf}`` (lists are leaves; an empty section is one ``{}`` leaf)."""
     if isinstance(tree, Mapping):
         flat: dict[str, Any] = {}
         for key, value in tree.items():
-            flat.update(_flatten(value, f"{prefix}.{key}" if prefix else str(key)))
+            flat.update(flatten_config(value, f"{prefix}.{key}" if prefix else str(key)))
         if not tree and prefix:
             flat[prefix] = {}
         return flat
@@ -150,8 +151,8 @@ def config_differences(saved: Mapping, current: Mapping, sections: Iterable[str]
     ignored = set(ignored)
     diffs = []
     for section in sections:
-        old = _flatten(saved.get(section, {}), section)
-        new = _flatten(current.get(section, {}), section)
+        old = flatten_config(saved.get(section, {}), section)
+        new = flatten_config(current.get(section, {}), section)
         for key in sorted(set(old) | set(new)):
             if key in ignored or old.get(key, "<absent>") == new.get(key, "<absent>"):
                 continue
