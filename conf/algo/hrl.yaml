@@ -22,3 +22,27 @@ ppo:
   entropy_coef: 0.005
   learning_rate: 0.0003
   max_grad_norm: 1.0
+goal_map:               # the learned goal-to-skill map as omega's teacher or prior (docs/hrl.md); its env steps count in the budget
+  use: none             # none: PPO from a random omega (the paper's); imitate: DAgger from the map, then PPO; residual: the map proposes z_map at every high-level step, omega sees it and acts z = normalise(z_map + a)
+  rounds: 3             # imitate: DAgger rounds; the first acts with the map, later ones with omega's mean
+  steps: null           # control steps per world recorded for the map, and per DAgger round (null: the task's T)
+  epochs: 40            # imitate: passes over all labels after each round
+  batch_size: 512
+  learning_rate: 0.001
+  std: 0.3              # omega's action std when PPO starts
+  replan_every: null    # steps the map holds a skill while it practises (null: the task's n)
+  value_warmup: 10      # PPO's first this many iterations fit the value function only, omega frozen
+  learned:             # the map's settings, as eval.goal.learned (docs/eval.md; the same defaults)
+    steps: null         # control steps recorded per world for the map, and per practice round (null: rounds' steps)
+    durations: [1, 50]
+    horizons: [1, 2, 4, 8, 16, 25]
+    candidates: 64
+    plan_depth: 2
+    later_candidates: 32
+    path_cost: mean
+    practice_rounds: 1
+    hidden_dims: [256, 256]
+    epochs: 60
+    batch_size: 512
+    learning_rate: 0.001
+    validation_share: 0.1

@@ -75,8 +75,10 @@ def validate(cfg: DictConfig) -> list[str]:
     report.check_keep_checkpoints(cfg.train.keep_checkpoints)
     report.check_log_settings(cfg)
     if name == "hrl":
+        from safe_skills.algorithms.goal_map_hrl import goal_map_settings
         from safe_skills.skills.skill_policy import read_skill_checkpoint
 
+        goal_map_settings(cfg.algo.get("goal_map"))
         cfg, _ = with_skill_control(cfg, read_skill_checkpoint(cfg.skills).run_config)
     if not cfg.resume:
         return []
@@ -138,10 +140,14 @@ def build(cfg: DictConfig, run_dir: Path):
         require(1 <= n <= base_env.max_episode_length, "task.steps_per_skill", n,
                 f"an integer in [1, env.episode_length = {base_env.max_episode_length}]")
         skills = FrozenSkills(ckpt, device)
+        goal_map = str((algo.pop("goal_map", None) or {}).get("use", "none"))  # fitted by run(), before PPO
         env = HierarchicalSkillEnv(base_env, skills, task, n, reward_scale=float(algo.pop("reward_scale")),
-                                   stochastic_skills=bool(algo.pop("stochastic_skills")))
+                                   stochastic_skills=bool(algo.pop("stochastic_skills")),
+                                   proposals=goal_map == "residual")
         algorithm = {"class_name": "PPO", **algo.pop("ppo")}
-        identity = {"skills_fingerprint": dict(fp), "steps_per_skill": n}
+        # with residual, omega's input and output mean other things: no resume across the two (None: as before it)
+        identity = {"skills_fingerprint": dict(fp), "steps_per_skill": n,
+                    "goal_map": "residual" if goal_map == "residual" else None}
     else:
         scale = float(algo.pop("reward_scale"))
         env = TaskConditionedEnv(base_env, task, reward_scale=scale)
@@ -172,6 +178,50 @@ def build(cfg: DictConfig, run_dir: Path):
     return runner, env, skills
 
 
+def use_goal_map(cfg: DictConfig, runner, env, run_dir: Path) -> None:
+    """``algo.goal_map``: fit the learned goal-to-skill map on the skills, then omega imitates it (``imitate``) or
+    corrects its proposals (``residual``; the map is saved in the checkpoints, and taken from ``resume=``'s). The env
+    steps it took count as the run's; what it did is written to ``goal_map.json`` in the run directory."""
+    import json
+
+    from safe_skills.algorithms.goal_map_hrl import (GoalMapPrior, fit_goal_map, goal_map_settings, imitate_goal_map,
+                                                     start_residual, task_goal_view)
+    from safe_skills.runners.checkpoints import load_checkpoint
+
+    map_cfg, learned = goal_map_settings(cfg.algo.goal_map)
+    say = lambda line: print(f"[hrl] goal-to-skill map: {line}", flush=True)  # noqa: E731
+    runner.value_warmup_until = map_cfg.value_warmup  # iterations counted from the run's start, resumed or not
+    if cfg.resume:
+        if map_cfg.use == "residual":
+            state = load_checkpoint(str(cfg.resume), map_location=env.device).get("goal_map")
+            if state is None:
+                raise CheckpointError(f"resume={cfg.resume} has no goal-to-skill map (algo.goal_map.use=residual)")
+            prior = GoalMapPrior.from_state(state, task_goal_view(env.task, env.device), env.steps_per_skill,
+                                            env.device, seed=int(cfg.seed) + runner.completed_iterations)
+            env.set_skill_prior(prior)
+            runner.extra_payload = lambda: {"goal_map": prior.state_dict()}
+            say("the map of the checkpoint proposes the skills omega corrects")
+        return
+    what = (f"omega imitates it for {map_cfg.rounds} DAgger round(s), then PPO" if map_cfg.use == "imitate" else
+            "it proposes a skill at every high-level step and omega learns a correction, z = normalise(z_map + a)")
+    print(f"[hrl] the learned goal-to-skill map (algo.goal_map.use={map_cfg.use}): {what}; omega's std "
+          f"{map_cfg.std:g}", flush=True)
+    prior, report = fit_goal_map(env, map_cfg, learned, seed=int(cfg.seed), log=say)
+    report = {"use": map_cfg.use, "map": report}
+    if map_cfg.use == "imitate":
+        report["imitation"] = imitate_goal_map(env, runner.alg.actor, prior, map_cfg, seed=int(cfg.seed),
+                                               critic=runner.alg.critic, log=say)
+    else:
+        env.set_skill_prior(prior)
+        start_residual(runner.alg.actor, map_cfg.std)
+        runner.extra_payload = lambda: {"goal_map": prior.state_dict()}
+    report["env_steps"] = report["map"]["env_steps"] + report.get("imitation", {}).get("env_steps", 0)
+    runner.env_steps_before += report["env_steps"]
+    (run_dir / "goal_map.json").write_text(json.dumps(report, indent=1) + "\n")
+    warmup = f", its first {map_cfg.value_warmup} iteration(s) fitting the value function only" if map_cfg.value_warmup else ""
+    say(f"ready, {report['env_steps']:,} env steps (counted in the budget); PPO starts{warmup}")
+
+
 def default_max_iterations(device: str) -> int:
     """Iterations when ``train.max_iterations`` is null (and no env-step or time budget is set): 300 on CUDA,
     10 on the CPU."""
@@ -191,6 +241,8 @@ def run(cfg: DictConfig, run_dir: Path) -> None:
         if cfg.resume:
             runner.load(str(cfg.resume))
             print(f"[hrl] resumed from {cfg.resume} after {runner.completed_iterations} iterations", flush=True)
+        if cfg.algo.get("name") == "hrl" and (cfg.algo.get("goal_map") or {}).get("use", "none") != "none":
+            use_goal_map(cfg, runner, env, run_dir)
         per_iteration = runner.env_steps_per_iteration
         runner.budget.check_room(runner.completed_iterations, runner.total_env_steps, per_iteration,
                                  f"algo.num_steps_per_env {runner.cfg['num_steps_per_env']} x {runner.env.num_envs} "

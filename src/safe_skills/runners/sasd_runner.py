@@ -7,6 +7,7 @@ import math
 import os
 import signal
 import time
+from typing import Callable
 from pathlib import Path
 
 import torch
@@ -79,6 +80,8 @@ class SASDRunner(OnPolicyRunner):
         self.interrupted_checkpoint: Path | None = None
         self.env_steps_this_run = 0
         self.resumed_from: str | None = None
+        self.extra_payload: Callable[[], dict] = dict
+        """More entries every checkpoint keeps (e.g. HRL's goal-to-skill map), called at each save."""
         with hidden_output(not self.verbose):  # the library prints observation sets and model dumps
             super().__init__(env, train_cfg, log_dir=str(self.run_dir), device=device)
         self.logger = RunLogger(
@@ -320,6 +323,7 @@ class SASDRunner(OnPolicyRunner):
         payload["model_cfg"] = self.train_cfg_for_models
         if self.skill_sampler is not None:
             payload["skill_sampler"] = self.skill_sampler.state_dict()
+        payload.update(self.extra_payload())
         path = self.run_dir / "checkpoints" / name
         poisoned = nonfinite_entries(payload)
         if poisoned:

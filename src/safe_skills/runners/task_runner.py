@@ -11,6 +11,23 @@ class TaskRunner(SASDRunner):
 
     tag = "[hrl]"
     episode_length_key = "task.episode_length"
+    value_warmup_until = 0
+    """Iterations up to this one update the value function only: the policy's parameters are frozen and the
+    learning rate fixed (``algo.goal_map.value_warmup``), so that the first policy updates of a policy that starts
+    from the learned map see advantages of a fitted critic rather than of a random one."""
+
+    def _checked_update(self) -> dict:
+        """The update; during the value warm-up with the policy frozen and the learning-rate schedule off."""
+        warming = self.completed_iterations + 1 <= self.value_warmup_until
+        schedule = self.alg.schedule
+        self.alg.actor.requires_grad_(not warming)
+        if warming:
+            self.alg.schedule = "fixed"  # the adaptive schedule would read a KL of 0 and raise the rate
+        try:
+            return super()._checked_update()
+        finally:
+            self.alg.schedule = schedule
+            self.alg.actor.requires_grad_(True)
 
     def env_safety_stats(self) -> dict:
         """The env's safety statistics and the task's episode outcomes (success, final errors, reward per step)."""

@@ -50,6 +50,12 @@ class _EpisodeOutcomes:
         self.reward_sum.masked_fill_(done, 0.0)
         self.steps.masked_fill_(done, 0.0)
 
+    def clear(self) -> None:
+        """Forget every finished and running episode (the next ones are counted from the present step)."""
+        for value in (self.success, self.finished, self.mean_reward, self.reward_sum, self.steps,
+                      *self.errors.values()):
+            value.zero_()
+
     def log(self) -> dict[str, torch.Tensor]:
         """Means over the worlds' last finished episodes (NaN until one has finished)."""
         count = self.finished.sum()
@@ -133,10 +139,14 @@ class HierarchicalSkillEnv(VecEnvWrapper):
     with a_t = pi(s_t, z) and returns reward_scale times the sum of the n task rewards. A world whose
     episode ends during the n steps reports done for this high-level step; its reward stops there (with
     T a multiple of n only a fault ends an episode between skill boundaries).
+
+    With ``proposals`` the policy's observation ends with a proposed skill z_p (d values) and an action corrects it,
+    z = normalise(z_p + a): the proposals come from :attr:`skill_prior` (an object with ``propose(env_obs, task,
+    in_use)``, e.g. the learned goal-to-skill map), zero until one is set.
     """
 
     def __init__(self, env, skills: FrozenSkills, task: GoalTask, steps_per_skill: int,
-                 reward_scale: float = 1.0, stochastic_skills: bool = False) -> None:
+                 reward_scale: float = 1.0, stochastic_skills: bool = False, proposals: bool = False) -> None:
         if steps_per_skill < 1 or steps_per_skill > env.max_episode_length:
             raise ValueError(f"steps_per_skill={steps_per_skill} must be in [1, T={env.max_episode_length}]")
         super().__init__(env, num_actions=skills.skill_dim,
@@ -149,7 +159,18 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         self._episode_length = torch.zeros(self.num_envs, dtype=torch.long, device=dev)
         self._state = _TaskState(env, task)
         self.outcomes = self._state.outcomes
+        self.proposals = bool(proposals)
+        self.skill_prior = None
+        self._proposal = torch.zeros(self.num_envs, skills.skill_dim, device=dev)
+        self._in_use: torch.Tensor | None = None
         self._obs = self._compose(env.get_observations())
+
+    def set_skill_prior(self, prior) -> None:
+        """Propose skills with ``prior`` from now on (``proposals`` must be on); the observation is recomposed."""
+        if not self.proposals:
+            raise ValueError("this env was built without proposals: its policy would not see them")
+        self.skill_prior = prior
+        self._obs = self._compose(self.env.get_observations())
 
     @property
     def episode_length_buf(self) -> torch.Tensor:
@@ -161,10 +182,14 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         self._episode_length = value
 
     def _compose(self, env_obs: TensorDict) -> TensorDict:
-        """Only ``policy`` = [state, goal view]."""
+        """Only ``policy`` = [state, goal view] (and the proposed skill, with ``proposals``)."""
         goal = self.task.observe(env_obs[self._state.group])
-        return TensorDict({"policy": torch.cat([env_obs["policy"], goal], dim=-1)},
-                          batch_size=[self.num_envs], device=self.device)
+        parts = [env_obs["policy"], goal]
+        if self.proposals:
+            if self.skill_prior is not None:
+                self._proposal = self.skill_prior.propose(env_obs, self.task, self._in_use)
+            parts.append(self._proposal)
+        return TensorDict({"policy": torch.cat(parts, dim=-1)}, batch_size=[self.num_envs], device=self.device)
 
     def _on_reset(self, env_obs: TensorDict, mask: torch.Tensor | None) -> None:
         self._state.redraw(env_obs[self._state.group], mask)
@@ -174,8 +199,12 @@ class HierarchicalSkillEnv(VecEnvWrapper):
             self.episode_length_buf.masked_fill_(mask, 0)
 
     def step(self, actions: torch.Tensor):
-        """Hold z = a / ||a|| for n control steps of the frozen skill policy; sum the task rewards."""
+        """Hold z = a / ||a|| (with proposals: normalise(z_p + a)) for n control steps of the frozen skill policy;
+        sum the task rewards."""
+        if self.proposals:
+            actions = self._proposal + actions
         z = actions / actions.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+        self._in_use = z
         dev = torch.device(self.device)
         total = torch.zeros(self.num_envs, device=dev)
         distance_sum = torch.zeros(self.num_envs, device=dev)

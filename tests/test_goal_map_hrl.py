@@ -1,0 +1,219 @@
+"""``algo.goal_map``: the high-level policy imitates the learned goal-to-skill map, or corrects its proposals (CPU)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from cli_runner import run_cli
+from safe_skills.algorithms.goal_map_hrl import (GoalMapCfg, GoalMapPrior, fit_policy_mean, goal_map_settings,
+                                                set_policy_std, start_residual, task_goal_view)
+from safe_skills.config_utils import ConfigError
+from safe_skills.tasks.box_tasks import BoxTask, TaskCfg
+
+SMALL_MAP = ["algo.goal_map.rounds=2", "algo.goal_map.steps=30", "algo.goal_map.epochs=5",
+             "algo.goal_map.learned.candidates=8", "algo.goal_map.learned.plan_depth=1", "algo.goal_map.learned.epochs=3"]
+
+
+def _actor(obs_dim: int, skill_dim: int = 3, std: float = 1.0):
+    from rsl_rl.models import MLPModel
+
+    example = TensorDict({"policy": torch.zeros(2, obs_dim)}, batch_size=[2])
+    return MLPModel(example, {"actor": ["policy"]}, "actor", skill_dim, hidden_dims=[64, 64], activation="elu",
+                    obs_normalization=True,
+                    distribution_cfg={"class_name": "GaussianDistribution", "init_std": std, "std_type": "scalar"})
+
+
+def test_the_policy_mean_learns_a_known_goal_to_skill_map():
+    """Regression of omega's mean onto labels that are a known function of the observation (the bearing of a goal
+    from a point, in 3-d): after the fit the mean points where the labels do, on held-out observations too."""
+    torch.manual_seed(0)
+    obs = torch.randn(2048, 6) * torch.tensor([1.0, 1.0, 1.0, 5.0, 5.0, 5.0])  # [p, g], goals on a larger scale
+    bearing = lambda o: torch.nn.functional.normalize(o[:, 3:] - o[:, :3], dim=-1)  # noqa: E731
+    actor = _actor(6)
+    actor.update_normalization(TensorDict({"policy": obs}, batch_size=[2048]))
+    with torch.no_grad():
+        before = torch.nn.functional.cosine_similarity(actor(TensorDict({"policy": obs}, batch_size=[2048])),
+                                                       bearing(obs), dim=-1).mean()
+    cosine = fit_policy_mean(actor, obs, bearing(obs), GoalMapCfg(epochs=30, batch_size=256), seed=0)
+    held = torch.randn(512, 6) * torch.tensor([1.0, 1.0, 1.0, 5.0, 5.0, 5.0])
+    with torch.no_grad():
+        after = torch.nn.functional.cosine_similarity(actor(TensorDict({"policy": held}, batch_size=[512])),
+                                                      bearing(held), dim=-1)
+    assert abs(float(before)) < 0.3 and cosine > 0.95 and float(after.mean()) > 0.9
+    assert int(actor.obs_normalizer.count) == 2048  # the normaliser was updated, the fit did not change it
+    set_policy_std(actor, 0.25)
+    assert torch.allclose(actor.distribution.std_param, torch.full((3,), 0.25))
+
+
+def test_the_map_plans_on_the_task_s_own_features():
+    """Position goals count x, y in units of the position tolerance and not the yaw; orientation the reverse;
+    pose both; the goals' features are the task's goals."""
+    task = BoxTask(TaskCfg(name="position", position_tolerance=0.04), 3, "cpu", seed=0)
+    task.resample(torch.cat([torch.zeros(3, 3), torch.eye(3).reshape(1, 9).expand(3, 9)], dim=-1))
+    view = task_goal_view(task, "cpu")
+    assert torch.allclose(view.scale, torch.tensor([0.04, 0.04, 0.0]))
+    assert torch.allclose(view.goal_features(task)[:, :2], task.goal[:, :2])
+    rot = task_goal_view(BoxTask(TaskCfg(name="orientation", rotation_tolerance=0.3), 3, "cpu"), "cpu")
+    assert torch.allclose(rot.scale, torch.tensor([0.0, 0.0, 0.3]))
+    pose = task_goal_view(BoxTask(TaskCfg(name="pose"), 3, "cpu"), "cpu")
+    assert bool((pose.scale > 0).all())
+
+
+def test_goal_map_settings_refuse_bad_values():
+    cfg, learned = goal_map_settings({"use": "imitate", "rounds": 2, "learned": {"candidates": 16}})
+    assert cfg.use == "imitate" and cfg.rounds == 2 and learned.candidates == 16
+    with pytest.raises(ConfigError, match="algo.goal_map.use"):
+        goal_map_settings({"use": "always"})
+    with pytest.raises(ConfigError, match="algo.goal_map.rounds"):
+        goal_map_settings({"rounds": 0})
+    with pytest.raises(ConfigError, match="algo.goal_map.learned.plan_depth"):
+        goal_map_settings({"learned": {"plan_depth": 3}})
+    with pytest.raises(ConfigError, match="algo.goal_map.replan_every"):
+        goal_map_settings({"learned": {"practice_replan_every": 2}})
+
+
+@pytest.fixture(scope="module")
+def testbed_skills(tmp_path_factory):
+    """One SASD iteration on the point-mass testbed (32 worlds)."""
+    run_dir = tmp_path_factory.mktemp("pm_skills") / "run"
+    proc = run_cli("train", "env=pointmass", "+experiment=sasd_eps005", "env.num_envs=32", "device=cpu",
+                   "train.max_iterations=1", f"hydra.run.dir={run_dir}", cwd=run_dir.parent)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return run_dir / "checkpoints" / "latest.pt"
+
+
+def test_hrl_starts_from_the_map_and_counts_its_env_steps(testbed_skills, tmp_path):
+    """The command records and fits the map, runs the DAgger rounds, reports them and counts their env steps in
+    the run's (checkpoint, budget); a resume does not imitate again."""
+    out = tmp_path / "hrl"
+    common = ["hrl", "env=pointmass", "task=reach", f"skills={testbed_skills}", "env.num_envs=16", "device=cpu",
+              "algo.num_steps_per_env=2", "algo.goal_map.use=imitate", *SMALL_MAP]
+    proc = run_cli(*common, "train.max_iterations=1", f"hydra.run.dir={out}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for line in ("omega imitates it for 2 DAgger round(s)", "imitation round 2/2",
+                 "success of the map", "success of omega's mean", "PPO starts"):
+        assert line in proc.stdout, line
+    report = json.loads((out / "goal_map.json").read_text())
+    # the map: 30 steps recorded + 30 practised per world; DAgger: 2 rounds of 3 skills of n = 10; 16 worlds
+    assert report["map"]["env_steps"] == 30 * 2 * 16 and report["imitation"]["env_steps"] == 2 * 3 * 10 * 16
+    assert report["env_steps"] == (30 * 2 + 2 * 3 * 10) * 16
+    rounds = report["imitation"]["rounds"]
+    assert [r["acting"] for r in rounds] == ["map", "policy"]
+    assert rounds[1]["labels"] == 2 * 3 * 16 and -1.0 <= rounds[1]["fit_cosine"] <= 1.0
+    ckpt = torch.load(out / "checkpoints" / "latest.pt", weights_only=True)
+    assert ckpt["env_steps"] == report["env_steps"] + 2 * 16 * 10
+    std = ckpt["actor_state_dict"]["distribution.std_param"]
+    assert torch.all((std - 0.3).abs() < 0.1), std  # set to algo.goal_map.std, one PPO update since
+    assert "goal_map" not in ckpt  # imitation leaves a plain omega
+    proc = run_cli(*common, "train.max_iterations=2", f"resume={out / 'checkpoints' / 'latest.pt'}",
+                   f"hydra.run.dir={tmp_path / 'resumed'}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "imitation round" not in proc.stdout
+    resumed = torch.load(tmp_path / "resumed" / "checkpoints" / "latest.pt", weights_only=True)
+    assert resumed["env_steps"] == ckpt["env_steps"] + 2 * 16 * 10
+
+
+def test_hrl_refuses_bad_goal_map_settings(testbed_skills, tmp_path):
+    proc = run_cli("hrl", "env=pointmass", "task=reach", f"skills={testbed_skills}", "device=cpu",
+                   "algo.goal_map.use=imitate", "algo.goal_map.std=0", cwd=tmp_path)
+    assert proc.returncode == 2 and "algo.goal_map.std" in proc.stderr and "Traceback" not in proc.stderr
+
+
+class _FixedPrior:
+    """Proposes skill e_x in every world and records what it was shown."""
+
+    def __init__(self):
+        self.calls = []
+
+    def propose(self, env_obs, task, in_use=None):
+        self.calls.append(None if in_use is None else in_use.clone())
+        n = env_obs["policy"].shape[0]
+        return torch.tensor([[1.0, 0.0, 0.0]]).expand(n, 3).clone()
+
+
+def test_proposals_are_seen_by_the_policy_and_corrected_by_its_action(skill_checkpoint):
+    """With proposals the observation ends with z_p (zero until a prior is set) and the skill held is
+    normalise(z_p + a): a = 0 holds the proposal itself."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from conftest import make_env
+    from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
+    from safe_skills.tasks.task_env import HierarchicalSkillEnv
+    from test_hrl import _RecordingSkills
+
+    env = make_env(num_envs=2)
+    skills = _RecordingSkills(FrozenSkills(read_skill_checkpoint(skill_checkpoint), "cpu"))
+    hrl = HierarchicalSkillEnv(env, skills, BoxTask(TaskCfg(name="position"), 2, "cpu"), steps_per_skill=2,
+                               proposals=True)
+    obs = hrl.get_observations()["policy"]
+    assert obs.shape == (2, 46 + 3 + 3) and torch.equal(obs[:, -3:], torch.zeros(2, 3))
+    prior = _FixedPrior()
+    hrl.set_skill_prior(prior)
+    assert torch.equal(hrl.get_observations()["policy"][:, -3:], torch.tensor([[1.0, 0.0, 0.0]] * 2))
+    obs, _, _, _ = hrl.step(torch.tensor([[0.0, 0.0, 0.0], [-2.0, 1.0, 0.0]]))
+    expected = torch.tensor([[1.0, 0.0, 0.0], [-1.0, 1.0, 0.0]]) / torch.tensor([[1.0], [2.0 ** 0.5]])
+    assert len(skills.calls) == 2 and all(torch.allclose(held, expected) for held in skills.calls)
+    assert torch.allclose(prior.calls[-1], expected)  # the skill just held is a candidate of the next choice
+    assert torch.equal(obs["policy"][:, -3:], torch.tensor([[1.0, 0.0, 0.0]] * 2))
+    plain = HierarchicalSkillEnv(env, skills, BoxTask(TaskCfg(name="position"), 2, "cpu"), steps_per_skill=2)
+    with pytest.raises(ValueError, match="without proposals"):
+        plain.set_skill_prior(prior)
+
+
+def test_a_residual_policy_starts_at_zero_correction():
+    actor = _actor(5)
+    start_residual(actor, 0.2)
+    with torch.no_grad():
+        mean = actor(TensorDict({"policy": torch.randn(7, 5) * 10}, batch_size=[7]))
+    assert torch.equal(mean, torch.zeros(7, 3))
+    assert torch.allclose(actor.distribution.std_param, torch.full((3,), 0.2))
+
+
+def test_hrl_residual_on_the_map_saves_it_and_resumes_with_it(testbed_skills, tmp_path):
+    """`algo.goal_map.use=residual`: the map is fitted once, proposes the skills, lives in every checkpoint, and a
+    resume takes it from there (no refit); the fingerprint keeps plain-HRL checkpoints apart."""
+    out = tmp_path / "hrl"
+    common = ["hrl", "env=pointmass", "task=reach", f"skills={testbed_skills}", "env.num_envs=16", "device=cpu",
+              "algo.num_steps_per_env=2", "algo.goal_map.use=residual", *SMALL_MAP]
+    proc = run_cli(*common, "train.max_iterations=1", f"hydra.run.dir={out}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "omega learns a correction" in proc.stdout and "imitation round" not in proc.stdout
+    report = json.loads((out / "goal_map.json").read_text())
+    assert report["use"] == "residual" and report["env_steps"] == 30 * 2 * 16
+    ckpt = torch.load(out / "checkpoints" / "latest.pt", weights_only=True)
+    assert ckpt["env_steps"] == report["env_steps"] + 2 * 16 * 10 and ckpt["fingerprint"]["goal_map"] == "residual"
+    state = ckpt["goal_map"]
+    assert state["plan_depth"] == 1 and state["candidates"] == 8 and state["skill_dim"] == 2
+    view = task_goal_view(__import__("safe_skills.tasks.point_tasks", fromlist=["x"]).PointReachTask(
+        __import__("safe_skills.tasks.point_tasks", fromlist=["x"]).PointTaskCfg(), 4, "cpu"), "cpu")
+    prior = GoalMapPrior.from_state(state, view, 10, "cpu")
+    assert torch.equal(prior.selector.model.state_dict()["net.0.weight"], state["model"]["net.0.weight"])
+    first = ckpt["actor_state_dict"]
+    assert first["mlp.0.weight"].shape[1] == 4 + 2 + 2  # [position, velocity], goal, proposal
+    last = max(k for k in first if k.startswith("mlp.") and k.endswith(".weight"))
+    # the value warm-up (10 iterations by default) kept omega's zero correction while the critic learned
+    assert torch.equal(first[last], torch.zeros_like(first[last]))
+    assert torch.equal(first[last.replace("weight", "bias")], torch.zeros_like(first[last.replace("weight", "bias")]))
+    proc = run_cli(*common, "train.max_iterations=2", f"resume={out / 'checkpoints' / 'latest.pt'}",
+                   f"hydra.run.dir={tmp_path / 'resumed'}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "the map of the checkpoint proposes" in proc.stdout and "recording" not in proc.stdout
+    resumed = torch.load(tmp_path / "resumed" / "checkpoints" / "latest.pt", weights_only=True)
+    assert torch.equal(resumed["goal_map"]["model"]["net.0.weight"], state["model"]["net.0.weight"])
+    assert torch.equal(resumed["actor_state_dict"][last], first[last])  # still in the warm-up after the resume
+    assert not torch.equal(resumed["critic_state_dict"]["mlp.0.weight"], ckpt["critic_state_dict"]["mlp.0.weight"])
+    proc = run_cli(*common, "train.max_iterations=2", "algo.goal_map.value_warmup=0", f"hydra.run.dir={tmp_path / 'no_warmup'}",
+                   cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    moved = torch.load(tmp_path / "no_warmup" / "checkpoints" / "latest.pt", weights_only=True)["actor_state_dict"]
+    assert not torch.equal(moved[last], torch.zeros_like(moved[last]))  # without it PPO moves omega at once
+    plain = run_cli("hrl", "env=pointmass", "task=reach", f"skills={testbed_skills}", "env.num_envs=16", "device=cpu",
+                    "algo.num_steps_per_env=2", "train.max_iterations=2", "resume_allow_changes=true",
+                    f"resume={out / 'checkpoints' / 'latest.pt'}", f"hydra.run.dir={tmp_path / 'plain'}", cwd=tmp_path)
+    assert plain.returncode != 0 and "goal_map" in plain.stderr and "Traceback" not in plain.stderr
