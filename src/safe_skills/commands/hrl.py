@@ -191,15 +191,18 @@ def use_goal_map(cfg: DictConfig, runner, env, run_dir: Path) -> None:
     map_cfg, learned = goal_map_settings(cfg.algo.goal_map)
     say = lambda line: print(f"[hrl] goal-to-skill map: {line}", flush=True)  # noqa: E731
     runner.value_warmup_until = map_cfg.value_warmup  # iterations counted from the run's start, resumed or not
+
+    def propose_with(prior: GoalMapPrior) -> None:  # residual: the map proposes, and every checkpoint keeps it
+        env.set_skill_prior(prior)
+        runner.extra_payload = lambda: {"goal_map": prior.state_dict()}
+
     if cfg.resume:
         if map_cfg.use == "residual":
             state = load_checkpoint(str(cfg.resume), map_location=env.device).get("goal_map")
             if state is None:
                 raise CheckpointError(f"resume={cfg.resume} has no goal-to-skill map (algo.goal_map.use=residual)")
-            prior = GoalMapPrior.from_state(state, task_goal_view(env.task, env.device), env.steps_per_skill,
-                                            env.device, seed=int(cfg.seed) + runner.completed_iterations)
-            env.set_skill_prior(prior)
-            runner.extra_payload = lambda: {"goal_map": prior.state_dict()}
+            propose_with(GoalMapPrior.from_state(state, task_goal_view(env.task, env.device), env.steps_per_skill,
+                                                 env.device, seed=int(cfg.seed) + runner.completed_iterations))
             say("the map of the checkpoint proposes the skills omega corrects")
         return
     what = (f"omega imitates it for {map_cfg.rounds} DAgger round(s), then PPO" if map_cfg.use == "imitate" else
@@ -212,13 +215,13 @@ def use_goal_map(cfg: DictConfig, runner, env, run_dir: Path) -> None:
         report["imitation"] = imitate_goal_map(env, runner.alg.actor, prior, map_cfg, seed=int(cfg.seed),
                                                critic=runner.alg.critic, log=say)
     else:
-        env.set_skill_prior(prior)
+        propose_with(prior)
         start_residual(runner.alg.actor, map_cfg.std)
-        runner.extra_payload = lambda: {"goal_map": prior.state_dict()}
     report["env_steps"] = report["map"]["env_steps"] + report.get("imitation", {}).get("env_steps", 0)
     runner.env_steps_before += report["env_steps"]
     (run_dir / "goal_map.json").write_text(json.dumps(report, indent=1) + "\n")
-    warmup = f", its first {map_cfg.value_warmup} iteration(s) fitting the value function only" if map_cfg.value_warmup else ""
+    warmup = (f", its first {map_cfg.value_warmup} iteration(s) fitting the value function only"
+              if map_cfg.value_warmup else "")
     say(f"ready, {report['env_steps']:,} env steps (counted in the budget); PPO starts{warmup}")
 
 

@@ -18,11 +18,11 @@ class TaskRunner(SASDRunner):
 
     def _checked_update(self) -> dict:
         """The update; during the value warm-up with the policy frozen and the learning-rate schedule off."""
-        warming = self.completed_iterations + 1 <= self.value_warmup_until
+        if self.completed_iterations + 1 > self.value_warmup_until:
+            return super()._checked_update()
         schedule = self.alg.schedule
-        self.alg.actor.requires_grad_(not warming)
-        if warming:
-            self.alg.schedule = "fixed"  # the adaptive schedule would read a KL of 0 and raise the rate
+        self.alg.actor.requires_grad_(False)
+        self.alg.schedule = "fixed"  # the adaptive schedule would read a KL of 0 and raise the rate
         try:
             return super()._checked_update()
         finally:
