@@ -9,6 +9,7 @@ import torch
 from tensordict import TensorDict
 
 from cli_runner import run_cli
+from safe_skills.algorithms.residual_ppo import PriorKLTerm
 from safe_skills.algorithms.goal_map_hrl import (GoalMapCfg, GoalMapPrior, fit_policy_mean, goal_map_settings,
                                                 set_policy_std, start_residual, task_goal_view)
 from safe_skills.config_utils import ConfigError
@@ -74,6 +75,9 @@ def test_goal_map_settings_refuse_bad_values():
         goal_map_settings({"learned": {"plan_depth": 3}})
     with pytest.raises(ConfigError, match="algo.goal_map.replan_every"):
         goal_map_settings({"learned": {"practice_replan_every": 2}})
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ConfigError, match="algo.goal_map.kl_coef"):
+            goal_map_settings({"kl_coef": bad})
 
 
 @pytest.fixture(scope="module")
@@ -175,6 +179,38 @@ def test_a_residual_policy_starts_at_zero_correction():
     assert torch.allclose(actor.distribution.std_param, torch.full((3,), 0.2))
 
 
+def test_the_kl_to_the_map_pulls_the_correction_back_and_leaves_the_noise_to_ppo():
+    """PriorKLTerm: KL(N(mu, s^2) || N(0, s^2)) = sum mu^2 / (2 s^2) on omega's last forward pass; its gradient
+    steps shrink omega's mean correction towards the map's proposal (a = 0) and do not touch the std."""
+    torch.manual_seed(0)
+    actor = _actor(5, std=0.3)
+    start_residual(actor, 0.3)
+    last = [layer for layer in actor.mlp if isinstance(layer, torch.nn.Linear)][-1]
+    with torch.no_grad():
+        last.bias.copy_(torch.tensor([0.4, -0.2, 0.1]))
+    obs = TensorDict({"policy": torch.randn(64, 5)}, batch_size=[64])
+    term = PriorKLTerm(2.0)
+    actor(obs, stochastic_output=True)
+    loss = term.compute_loss(actor, None, 64)
+    assert float(loss.detach()) == pytest.approx(2.0 * (0.16 + 0.04 + 0.01) / (2 * 0.09), rel=1e-5)
+    optimiser = torch.optim.SGD(actor.parameters(), lr=0.01)
+    norms = []
+    for _ in range(30):
+        optimiser.zero_grad()
+        actor(obs, stochastic_output=True)
+        norms.append(float(actor.output_mean.detach().norm(dim=-1).mean()))
+        term.compute_loss(actor, None, 64).backward()
+        assert actor.distribution.std_param.grad is None or not actor.distribution.std_param.grad.any()
+        optimiser.step()
+    assert norms[0] == pytest.approx(0.21 ** 0.5, rel=1e-5)
+    assert norms[-1] < 0.3 * norms[0] and all(b < a for a, b in zip(norms, norms[1:]))
+    stats = term.pop_stats()
+    assert norms[-1] < stats["correction_norm"] < norms[0] and stats["prior_kl"] > 0 and term.pop_stats() == {}
+    assert PriorKLTerm.kl(torch.zeros(4, 3), torch.full((4, 3), 0.3)).abs().max() == 0
+    with pytest.raises(ValueError, match="kl_coef"):
+        PriorKLTerm(-1.0)
+
+
 def test_hrl_residual_on_the_map_saves_it_and_resumes_with_it(testbed_skills, tmp_path):
     """`algo.goal_map.use=residual`: the map is fitted once, proposes the skills, lives in every checkpoint, and a
     resume takes it from there (no refit); the fingerprint keeps plain-HRL checkpoints apart."""
@@ -208,11 +244,19 @@ def test_hrl_residual_on_the_map_saves_it_and_resumes_with_it(testbed_skills, tm
     assert torch.equal(resumed["goal_map"]["model"]["net.0.weight"], state["model"]["net.0.weight"])
     assert torch.equal(resumed["actor_state_dict"][last], first[last])  # still in the warm-up after the resume
     assert not torch.equal(resumed["critic_state_dict"]["mlp.0.weight"], ckpt["critic_state_dict"]["mlp.0.weight"])
-    proc = run_cli(*common, "train.max_iterations=2", "algo.goal_map.value_warmup=0", f"hydra.run.dir={tmp_path / 'no_warmup'}",
-                   cwd=tmp_path)
+    proc = run_cli(*common, "train.max_iterations=2", "algo.goal_map.value_warmup=0", "algo.goal_map.kl_coef=0.5",
+                   f"hydra.run.dir={tmp_path / 'no_warmup'}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     moved = torch.load(tmp_path / "no_warmup" / "checkpoints" / "latest.pt", weights_only=True)["actor_state_dict"]
     assert not torch.equal(moved[last], torch.zeros_like(moved[last]))  # without it PPO moves omega at once
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(tmp_path / "no_warmup"))
+    events.Reload()
+    kl = [e.value for e in events.Scalars("Loss/prior_kl")]
+    norm = [e.value for e in events.Scalars("Loss/correction_norm")]
+    # logged every update: the correction starts at 0 and the first update's later mini-batches have moved it
+    assert len(kl) == len(norm) == 2 and all(0.0 < v < float("inf") for v in kl + norm)
     plain = run_cli("hrl", "env=pointmass", "task=reach", f"skills={testbed_skills}", "env.num_envs=16", "device=cpu",
                     "algo.num_steps_per_env=2", "train.max_iterations=2", "resume_allow_changes=true",
                     f"resume={out / 'checkpoints' / 'latest.pt'}", f"hydra.run.dir={tmp_path / 'plain'}", cwd=tmp_path)

@@ -32,6 +32,7 @@ goal_map:               # the learned goal-to-skill map as omega's teacher or pr
   std: 0.3              # omega's action std when PPO starts
   replan_every: null    # steps the map holds a skill while it practises (null: the task's n)
   value_warmup: 10      # PPO's first this many iterations fit the value function only, omega frozen
+  kl_coef: 1.0          # residual: PPO's loss adds kl_coef x KL(omega || the map with omega's noise) = kl_coef |mu/sigma|^2/2, keeping the correction near the map (0: PPO as it is)
   learned:             # the map's settings, as eval.goal.learned (docs/eval.md; the same defaults)
     steps: null         # control steps recorded per world for the map, and per practice round (null: rounds' steps)
     durations: [1, 50]

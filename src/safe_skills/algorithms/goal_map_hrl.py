@@ -21,6 +21,7 @@ scratch.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, replace
 from typing import Any, Callable
@@ -62,6 +63,10 @@ class GoalMapCfg:
     value_warmup: int = 10
     """PPO's first this many iterations update the value function only, omega frozen (its start is worth keeping
     until the critic can tell better from worse)."""
+    kl_coef: float = 1.0
+    """residual: PPO's loss adds kl_coef x KL(omega(.|s) || the map with omega's noise) = kl_coef x |mu / sigma|^2 / 2,
+    which keeps omega's correction near the map unless the advantages pay for it
+    (:mod:`safe_skills.algorithms.residual_ppo`); 0: PPO as it is."""
 
     def __post_init__(self) -> None:
         key = "algo.goal_map"
@@ -75,6 +80,7 @@ class GoalMapCfg:
         require(self.replan_every is None or self.replan_every >= 1, f"{key}.replan_every", self.replan_every,
                 "an integer >= 1 or null")
         require(self.value_warmup >= 0, f"{key}.value_warmup", self.value_warmup, "an integer >= 0")
+        require(math.isfinite(self.kl_coef) and self.kl_coef >= 0, f"{key}.kl_coef", self.kl_coef, "a number >= 0")
 
 
 def goal_map_settings(mapping: Any) -> tuple[GoalMapCfg, GoalToSkillCfg]:

@@ -140,11 +140,17 @@ def build(cfg: DictConfig, run_dir: Path):
         require(1 <= n <= base_env.max_episode_length, "task.steps_per_skill", n,
                 f"an integer in [1, env.episode_length = {base_env.max_episode_length}]")
         skills = FrozenSkills(ckpt, device)
-        goal_map = str((algo.pop("goal_map", None) or {}).get("use", "none"))  # fitted by run(), before PPO
+        from safe_skills.algorithms.goal_map_hrl import goal_map_settings
+
+        map_cfg, _ = goal_map_settings(algo.pop("goal_map", None))  # the map is fitted by run(), before PPO
+        goal_map = map_cfg.use
         env = HierarchicalSkillEnv(base_env, skills, task, n, reward_scale=float(algo.pop("reward_scale")),
                                    stochastic_skills=bool(algo.pop("stochastic_skills")),
                                    proposals=goal_map == "residual")
         algorithm = {"class_name": "PPO", **algo.pop("ppo")}
+        if goal_map == "residual":  # PPO with the KL of omega to the map (algo.goal_map.kl_coef)
+            algorithm.update({"class_name": "safe_skills.algorithms.residual_ppo:ResidualPPO",
+                              "prior_kl_coef": map_cfg.kl_coef})
         # with residual, omega's input and output mean other things: no resume across the two (None: as before it)
         identity = {"skills_fingerprint": dict(fp), "steps_per_skill": n,
                     "goal_map": "residual" if goal_map == "residual" else None}
@@ -207,8 +213,9 @@ def use_goal_map(cfg: DictConfig, runner, env, run_dir: Path) -> None:
         return
     what = (f"omega imitates it for {map_cfg.rounds} DAgger round(s), then PPO" if map_cfg.use == "imitate" else
             "it proposes a skill at every high-level step and omega learns a correction, z = normalise(z_map + a)")
+    kl = f", the KL to the map x {map_cfg.kl_coef:g} in PPO's loss" if map_cfg.use == "residual" else ""
     print(f"[hrl] the learned goal-to-skill map (algo.goal_map.use={map_cfg.use}): {what}; omega's std "
-          f"{map_cfg.std:g}", flush=True)
+          f"{map_cfg.std:g}{kl}", flush=True)
     prior, report = fit_goal_map(env, map_cfg, learned, seed=int(cfg.seed), log=say)
     report = {"use": map_cfg.use, "map": report}
     if map_cfg.use == "imitate":

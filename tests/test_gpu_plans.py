@@ -1,0 +1,50 @@
+"""Every run of the GPU plans (tools/fig7_plans/*.txt) passes `safe-skills hrl`'s checks on the committed skills.
+
+A misspelt key or a refused value in a plan would cost a GPU call that is rarely lent; these checks compose each
+run's config the way tools/gpu_fig7.sh builds its command and validate it, with no simulator (seconds).
+"""
+
+from __future__ import annotations
+
+import shlex
+from pathlib import Path
+
+import pytest
+
+from safe_skills.commands import preflight
+
+ROOT = Path(__file__).resolve().parents[1]
+PLANS = sorted((ROOT / "tools" / "fig7_plans").glob("*.txt"))
+SKILLS = {"sasd": ROOT / "results/checkpoints/h100-2026-12-16/sasd_eps005_seed0_it125.pt",
+          "sd": ROOT / "results/checkpoints/h100-2026-12-16/sd_seed0_it125.pt"}
+
+
+def plan_runs(plan: Path) -> list[tuple[str, str, str, str, str, list[str]]]:
+    """(name, task, method, seed, env steps, overrides) of each run line of ``plan`` (comments and blanks skipped)."""
+    runs = []
+    for line in plan.read_text().splitlines():
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        name, task, method, seed, steps, *extra = shlex.split(line)
+        runs.append((name, task, method, seed, steps, extra))
+    return runs
+
+
+def test_there_are_plans_and_each_has_runs():
+    assert PLANS, "no plan files under tools/fig7_plans"
+    for plan in PLANS:
+        runs = plan_runs(plan)
+        assert runs, f"{plan.name} has no runs"
+        names = [run[0] for run in runs]
+        assert len(set(names)) == len(names), f"{plan.name} repeats a run name"
+
+
+@pytest.mark.parametrize("plan", PLANS, ids=[p.stem for p in PLANS])
+def test_every_plan_run_passes_the_command_s_checks(plan, tmp_path):
+    for name, task, method, seed, steps, extra in plan_runs(plan):
+        assert method in ("sasd", "sd", "saferl"), f"{plan.name}: {name} has method {method!r}"
+        args = [f"task={task}", f"seed={seed}", "env.num_envs=4096", "device=cpu", f"train.max_env_steps={steps}",
+                "train.save_interval=10", f"hydra.run.dir={tmp_path / name}"]
+        args.append("algo=saferl" if method == "saferl" else f"skills={SKILLS[method]}")
+        checked = preflight.run("hrl", [*args, *extra], multirun=False)
+        assert checked.cfg.task.name == task and int(checked.cfg.train.max_env_steps) == int(steps), name
