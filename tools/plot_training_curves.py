@@ -55,7 +55,9 @@ def main() -> None:
     runs = [_split_run(spec) for spec in args.run]
     fig, axes = plt.subplots(1, len(args.tag), figsize=(4.6 * len(args.tag), 3.4), squeeze=False)
     summary: dict = {}
-    for label, run_dir in runs:
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for index, (label, run_dir) in enumerate(runs):
+        colour = colours[index % len(colours)]  # one colour per run in every panel, whichever tags it lacks
         scalars = read_scalars(run_dir)
         if not scalars:
             raise SystemExit(f"no TensorBoard scalars under {run_dir}")
@@ -76,7 +78,7 @@ def main() -> None:
             if args.smooth > 1 and values.size >= args.smooth:
                 values = np.convolve(values, np.ones(args.smooth) / args.smooth, mode="valid")
                 x = x[args.smooth - 1:]
-            ax.plot(x, values, label=label)
+            ax.plot(x, values, label=label, color=colour)
             tail = values[-max(1, values.size // 10):]
             summary[label][tag] = {"final_mean": float(tail.mean()), "env_steps": float(x[-1])}
             ax.set(title=tag, xlabel="env steps" if steps_by_it else "iteration")
