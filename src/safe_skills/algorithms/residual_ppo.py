@@ -21,14 +21,11 @@ from typing import Any
 import torch
 
 from rsl_rl.algorithms import PPO
+from safe_skills.algorithms.auxiliary_loss import AuxiliaryActorLoss
 
 
-class PriorKLTerm:
-    """coef * mean KL(omega(.|s) || N(0, sigma^2)) in rsl-rl-lib's auxiliary-loss slot (its symmetry interface:
-    ``augment_batch``, ``compute_loss``, ``use_mirror_loss``, ``mirror_loss_coeff``)."""
-
-    use_mirror_loss = True
-    mirror_loss_coeff = 1.0
+class PriorKLTerm(AuxiliaryActorLoss):
+    """coef * mean KL(omega(.|s) || N(0, sigma^2)) in rsl-rl-lib's auxiliary-loss slot."""
 
     def __init__(self, coef: float) -> None:
         if not coef >= 0.0:
@@ -36,9 +33,6 @@ class PriorKLTerm:
         self.coef = float(coef)
         self._sums = torch.zeros(2)
         self._count = 0
-
-    def augment_batch(self, batch: Any, original_batch_size: int) -> None:
-        """No augmentation (part of the auxiliary-loss interface)."""
 
     @staticmethod
     def kl(mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:

@@ -1,7 +1,7 @@
 """The safety critic inside the actor's loss (Eq. 10's lambda * E[Q_safe(s, a~pi)]), and the action bound.
 
 rsl-rl-lib's PPO adds one auxiliary loss inside its mini-batch loop, the one of its symmetry extension
-(``augment_batch``, ``compute_loss``, ``use_mirror_loss``, ``mirror_loss_coeff``). :class:`SafetyActorTerm`
+(:class:`~safe_skills.algorithms.auxiliary_loss.AuxiliaryActorLoss`). :class:`SafetyActorTerm`
 implements that interface, so the term is optimised jointly with the clipped surrogate, in the same
 mini-batches and optimiser steps, without re-implementing ``PPO.update``.
 """
@@ -12,6 +12,7 @@ from typing import Any
 
 import torch
 
+from safe_skills.algorithms.auxiliary_loss import AuxiliaryActorLoss
 from safe_skills.models.safety_critic import SafetyCritic
 
 CRITIC_ACTOR_TERMS = ("q", "logit")
@@ -28,7 +29,7 @@ def reparameterised_action(actor: torch.nn.Module, batch_size: int) -> torch.Ten
     return mean + std * torch.randn_like(mean)
 
 
-class SafetyActorTerm:
+class SafetyActorTerm(AuxiliaryActorLoss):
     """weight * E[Q_safe(s, a~)] (or its logit) with a~ from pi_theta(.|s, z) (Eq. 10), plus a bound loss.
 
     ``actor_term`` picks what the actor minimises: ``"q"`` is Eq. 10 as written, E[tanh(u(s, a~))];
@@ -41,9 +42,6 @@ class SafetyActorTerm:
     actions to [-1, 1], so nothing else stops the Gaussian's mean from drifting beyond the bound, where the
     clamped action no longer depends on it. A Beta policy is bounded by construction and needs none.
     """
-
-    use_mirror_loss = True
-    mirror_loss_coeff = 1.0
 
     def __init__(self, safety_critic: SafetyCritic, active: bool, actor_term: str = "logit",
                  bound_coef: float = 0.0) -> None:
@@ -58,9 +56,6 @@ class SafetyActorTerm:
         self.weight = 0.0
         self.bound_loss_sum: torch.Tensor | None = None  # summed over mini-batches, read once per update
         self.bound_loss_count = 0
-
-    def augment_batch(self, batch: Any, original_batch_size: int) -> None:
-        """No augmentation (part of the auxiliary-loss interface)."""
 
     def compute_loss(self, actor: torch.nn.Module, batch: Any, original_batch_size: int) -> torch.Tensor:
         """weight * mean Q_safe(s, a~) (or its logit), plus the bound loss on a Gaussian's mean."""
