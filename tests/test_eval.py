@@ -43,6 +43,23 @@ def test_rotation_angle_and_per_skill_motion():
     assert math.isclose(motion["mean_rotation_rad"], 0.2, rel_tol=1e-3)
 
 
+def test_success_by_bearing_of_hand_made_goals():
+    # eight goals, one on each compass axis and diagonal, plus two more toward +x just inside its sector's edges
+    angles = torch.arange(8) * (math.pi / 4)
+    offsets = torch.stack([torch.cos(angles), torch.sin(angles)], -1) * 0.1
+    edge = torch.tensor([[0.1, 0.1 * math.tan(math.pi / 8 - 0.01)], [0.1, -0.1 * math.tan(math.pi / 8 - 0.01)]])
+    offsets = torch.cat([offsets, edge])
+    assert metrics.compass_sectors(offsets).tolist() == [0, 1, 2, 3, 4, 5, 6, 7, 0, 0]
+    reached = torch.tensor([True, False, True, False, False, False, True, False, False, True])
+    table = metrics.success_by_bearing(offsets, reached)
+    assert list(table) == list(metrics.COMPASS_SECTORS)
+    assert table["+x"] == {"goals": 3, "success": round(2 / 3, 3)} and table["-x"] == {"goals": 1, "success": 0.0}
+    assert table["+y"]["success"] == 1.0 and sum(v["goals"] for v in table.values()) == 10
+    empty = metrics.success_by_bearing(offsets[:1], reached[:1])
+    assert empty["-y"] == {"goals": 0, "success": None}
+    assert metrics.bearing_summary(empty).startswith("+x 1.00 (1), +x+y - (0)")
+
+
 def test_goal_skill_points_from_phi_s_toward_phi_g(skill_checkpoint):
     from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
 
@@ -85,6 +102,15 @@ def test_eval_writes_eval_json_and_plots(skill_checkpoint, tmp_path):
     goal = result["goal_following"]
     assert 0.0 <= goal["pose_success_rate"] <= goal["position_success_rate"] <= 1.0
     assert goal["mean_start_position_error_m"] > 0.0
+    for g in (g for g in result["goal_following_runs"] if g["kind"] == "position"):
+        # the path includes its start and its end: the least error is at most either, reaching covers success
+        assert g["mean_least_position_error_m"] <= min(g["mean_start_position_error_m"],
+                                                       g["mean_final_position_error_m"]) + 1e-6
+        assert g["position_success_rate"] <= g["position_reached_at_any_step_rate"] <= 1.0
+        bearings = g["position_success_by_goal_bearing"]
+        assert sum(v["goals"] for v in bearings.values()) == g["num_goals"] == 8
+        assert all(v["success"] is None or 0.0 <= v["success"] <= 1.0 for v in bearings.values())
+    assert "by the goal's bearing from the start (goals): +x " in proc.stdout
     assert [g["method"] for g in result["goal_following_runs"]] == ["metra"] * 4 and "goal_to_skill_fit" not in result
     assert "z = normalise(phi(g) - phi(s)) re-planned every 1 steps" in proc.stdout
     calibration = result["calibration"]

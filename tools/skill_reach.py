@@ -23,6 +23,8 @@ import math
 import torch
 from omegaconf import OmegaConf
 
+from safe_skills.evaluation.metrics import COMPASS_SECTORS, compass_sectors
+
 
 def main() -> None:
     """Parse the arguments, run the rollouts, print one line per switching interval."""
@@ -81,17 +83,15 @@ def print_position_reach(box_positions: torch.Tensor, k: int, half_range: float,
     final = xy[-1] - xy[0]
     q = torch.tensor([0.05, 0.5, 0.95], device=xy.device)
     qx, qy = (torch.quantile(final[:, i], q) for i in range(2))
-    angle = torch.atan2(final[:, 1], final[:, 0])
-    sector = ((angle + math.pi / 8) // (math.pi / 4)).long() % 8  # 0 = +x, 2 = +y, 4 = -x, 6 = -y
+    sector = compass_sectors(final)
     moved = final.norm(dim=1) > tolerance
-    shares = [float(((sector == i) & moved).float().mean()) for i in range(8)]
-    names = ["+x", "+x+y", "+y", "-x+y", "-x", "-x-y", "-y", "+x-y"]
+    shares = [float(((sector == i) & moved).float().mean()) for i in range(len(COMPASS_SECTORS))]
     per_chunk = (xy[k::k] - xy[:-k:k]).norm(dim=2).median() if xy.shape[0] > k else final.norm(dim=1).median()
     axis = torch.linspace(-half_range, half_range, 13, device=xy.device)
     grid = torch.stack(torch.meshgrid(axis, axis, indexing="ij"), -1).reshape(-1, 2)
     reached = (torch.cdist(grid, final).min(1).values < tolerance).float().mean()
     print(f"  box displacement x 5/50/95 % {[round(float(v), 3) for v in qx]} m, y {[round(float(v), 3) for v in qy]} m; "
-          f"moved over {tolerance} m toward " + ", ".join(f"{n} {v:.2f}" for n, v in zip(names, shares)) +
+          f"moved over {tolerance} m toward " + ", ".join(f"{n} {v:.2f}" for n, v in zip(COMPASS_SECTORS, shares)) +
           f"; median move per {k} steps {per_chunk:.3f} m; position goals within {tolerance} m of some world's end: "
           f"{reached:.2f}", flush=True)
 

@@ -19,6 +19,7 @@ from typing import Any
 
 import torch
 
+from safe_skills.evaluation.metrics import success_by_bearing
 from safe_skills.evaluation.rollouts import run_skill_rollouts
 from safe_skills.evaluation.skill_outcomes import BOX_FEATURES, PracticeGoals
 from safe_skills.skills.goal_to_skill import GoalSkillSelector
@@ -58,26 +59,30 @@ def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horiz
     ``pose`` (the learned map scores the position in units of the position tolerance plus the yaw in units of the
     rotation tolerance).
     """
-    start = env.reset()["box_pose"].clone()
     n = env.num_envs
     task = BoxTask(TaskCfg(name="pose", position_range=float(goal_cfg.position_range),
                            yaw_range=float(goal_cfg.yaw_range), yaw_reference=str(goal_cfg.yaw_reference),
                            position_tolerance=float(goal_cfg.position_tolerance),
                            rotation_tolerance=float(goal_cfg.rotation_tolerance)), n, env.device, seed=seed)
-    task.resample(start)
-    goal = task.goal.clone()  # [p_g, R_g]: a 12-value box pose
+    angular = BOX_FEATURES.angular_mask(env.device)
+    scale = torch.tensor([float(goal_cfg.position_tolerance)] * 2
+                         + [float(goal_cfg.rotation_tolerance) if kind == "pose" else 0.0], device=env.device)
+    goals: list[torch.Tensor] = []  # [p_g, R_g], a 12-value box pose per world, drawn at the rollout's own reset
+    in_use: list[torch.Tensor] = []
+
+    def goal_of(box_pose: torch.Tensor) -> torch.Tensor:
+        if not goals:  # the first call sees the reset the rollout starts from: goals are drawn around it
+            task.resample(box_pose)
+            goals.append(task.goal.clone())
+        return goals[0]
 
     def metra(box_pose: torch.Tensor, state: torch.Tensor, switch: torch.Tensor) -> torch.Tensor:
+        goal = goal_of(box_pose)
         target = goal if kind == "pose" else torch.cat([goal[:, :3], box_pose[:, 3:]], dim=-1)
         return skills.goal_skill(box_pose, target)
 
-    angular = BOX_FEATURES.angular_mask(env.device)
-    goal_features = BOX_FEATURES.read(goal)
-    scale = torch.tensor([float(goal_cfg.position_tolerance)] * 2
-                         + [float(goal_cfg.rotation_tolerance) if kind == "pose" else 0.0], device=env.device)
-    in_use: list[torch.Tensor] = []
-
     def learned(box_pose: torch.Tensor, state: torch.Tensor, switch: torch.Tensor) -> torch.Tensor:
+        goal_features = BOX_FEATURES.read(goal_of(box_pose))
         if in_use and not bool(switch.any()):
             return in_use[0]
         z = selector.choose(state, BOX_FEATURES.read(box_pose), goal_features, scale, angular,
@@ -88,11 +93,16 @@ def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horiz
 
     rec = run_skill_rollouts(env, skills, replan_every, horizon, seed=seed + 99, stochastic=stochastic,
                              record_box=True, choose_skill=metra if selector is None else learned)
+    goal = goals[0]
+    start = torch.cat([rec.box_positions[0], rec.box_rotations[0].reshape(n, 9)], dim=-1)
     final = torch.cat([rec.box_positions[-1], rec.box_rotations[-1].reshape(n, 9)], dim=-1)
     errors = task.errors(final)
     pos_err, rot_err = errors["position_error"], errors["rotation_error"]
     start_err = task.errors(start)["position_error"]
-    pos_ok = pos_err < float(goal_cfg.position_tolerance)
+    tolerance = float(goal_cfg.position_tolerance)
+    pos_ok = pos_err < tolerance
+    # the box's planar distance to the goal at every step: was the goal reached and left, or never reached?
+    path_err = (rec.box_positions[..., :2] - goal[None, :, :2]).norm(dim=-1)  # (horizon + 1, N)
     return {
         "kind": kind, "method": "metra" if selector is None else "learned", "num_goals": n, "replan_every": replan_every, "horizon": horizon,
         "position_tolerance": float(goal_cfg.position_tolerance),
@@ -102,5 +112,8 @@ def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horiz
         "mean_final_position_error_m": float(pos_err.mean()),
         "mean_start_position_error_m": float(start_err.mean()),
         "mean_final_rotation_error_rad": float(rot_err.mean()),
+        "position_reached_at_any_step_rate": float((path_err < tolerance).any(0).float().mean()),
+        "mean_least_position_error_m": float(path_err.min(0).values.mean()),
+        "position_success_by_goal_bearing": success_by_bearing(goal[:, :2] - start[:, :2], pos_ok),
         "safety_rate": rec.safety_rate(horizon),
     }

@@ -36,3 +36,32 @@ def per_skill_motion(positions: torch.Tensor, rotations: torch.Tensor, steps_per
     angle = rotation_angle(rotations[starts], rotations[ends])
     return {"mean_displacement_m": float(displacement.mean()), "mean_rotation_rad": float(angle.mean()),
             "segments": int(displacement.numel())}
+
+
+COMPASS_SECTORS = ("+x", "+x+y", "+y", "-x+y", "-x", "-x-y", "-y", "+x-y")
+"""Eight 45-degree sectors of directions in the table plane (world frame), each centred on its name."""
+
+
+def compass_sectors(offsets: torch.Tensor) -> torch.Tensor:
+    """(N,) the :data:`COMPASS_SECTORS` index of each (N, 2) planar offset's direction (0 = +x, 2 = +y, 4 = -x)."""
+    angle = torch.atan2(offsets[:, 1], offsets[:, 0])
+    return ((angle + torch.pi / 8) // (torch.pi / 4)).long() % 8
+
+
+def success_by_bearing(offsets: torch.Tensor, success: torch.Tensor) -> dict[str, dict[str, float]]:
+    """Per compass sector of the goals' offsets (N, 2) from where the box started: how many goals lie there and the
+    share of them that ``success`` (N,) bool reached (None where a sector has no goal). Shows which directions a
+    repertoire can carry the box."""
+    sector = compass_sectors(offsets)
+    out: dict[str, dict[str, float]] = {}
+    for i, name in enumerate(COMPASS_SECTORS):
+        here = sector == i
+        count = int(here.sum())
+        out[name] = {"goals": count, "success": round(float(success[here].float().mean()), 3) if count else None}
+    return out
+
+
+def bearing_summary(by_bearing: dict[str, dict[str, float]]) -> str:
+    """One line of :func:`success_by_bearing`: ``+x 0.94 (16), +x+y ...``."""
+    return ", ".join(f"{name} {v['success']:.2f} ({v['goals']})" if v["success"] is not None else f"{name} - (0)"
+                     for name, v in by_bearing.items())

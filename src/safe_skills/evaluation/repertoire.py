@@ -171,6 +171,10 @@ def goal_following_runs(env, skills: FrozenSkills, goal_cfg: Any, *, n_train: in
             print(f"[eval] goal following ({kind} goals, {how} re-planned every {k} steps, {steps} steps): success "
                   f"{rate:.3f}, final position error {g['mean_final_position_error_m']:.3f} m, safety rate "
                   f"{g['safety_rate']:.3f}", flush=True)
+            if kind == "position":
+                print(f"[eval]   within {g['position_tolerance']} m at some step {g['position_reached_at_any_step_rate']:.3f}; "
+                      f"success by the goal's bearing from the start (goals): "
+                      f"{metrics.bearing_summary(g['position_success_by_goal_bearing'])}", flush=True)
     return runs, fit
 
 

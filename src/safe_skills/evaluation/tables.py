@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from safe_skills.evaluation.metrics import bearing_summary
+
 
 def print_rollout_table(result: dict) -> None:
     """Episodes, each constraint's violation rate, the safety rate, the speed and the faults of a rollout."""
@@ -36,6 +38,8 @@ def print_eval_table(result: dict) -> None:
               f"success {rate:.3f}, final error {g['mean_final_position_error_m']:.3f} m (start "
               f"{g['mean_start_position_error_m']:.3f} m), "
               f"safety rate {g['safety_rate']:.3f}")
+        if kind == "position" and "position_success_by_goal_bearing" in g:
+            print(f"  by the goal's bearing from the start (goals): {bearing_summary(g['position_success_by_goal_bearing'])}")
     for c in result.get("calibration", []):
         how = "sampled" if c["stochastic"] else "mean"
         print(f"safety critic ({how} actions): E[Q_safe] {c['mean_predicted']:.4f} predicted, {c['mean_measured']:.4f} "
