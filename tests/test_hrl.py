@@ -62,6 +62,34 @@ def test_goals_are_resampled_only_where_masked():
     assert task.observe(start).shape == (4, 12) and task.goal_dim == 12
 
 
+def test_outcomes_log_success_per_bearing_of_the_goal_from_the_episode_start():
+    from safe_skills.tasks.task_env import _EpisodeOutcomes
+
+    task = BoxTask(TaskCfg(name="position"), 4, "cpu", seed=0)
+    start = _pose(torch.tensor([[0.4, 0.0, 0.8]]).repeat(4, 1), torch.eye(3).repeat(4, 1, 1))
+    goals = torch.tensor([[0.5, 0.0, 0.8], [0.3, 0.0, 0.8], [0.3, 0.01, 0.8], [0.4, 0.1, 0.8]])  # +x, -x, -x, +y
+    task.set_goals(goals, torch.eye(3).repeat(4, 1, 1))
+    outcomes = _EpisodeOutcomes(4, torch.device("cpu"), ("position_error", "rotation_error"))
+    outcomes.start(task.planar_offset(start))
+    assert outcomes.log()["Task/success_by_bearing/+x"].isnan()  # nothing finished yet
+    final = start.clone()
+    final[:, :3] = goals + torch.tensor([[0.01, 0, 0], [0.2, 0, 0], [0.0, 0.01, 0], [0.0, 0.0, 0.0]])
+    outcomes.end(torch.tensor([True, True, True, False]), task, final)
+    log = outcomes.log()
+    assert log["Task/success_rate"] == pytest.approx(2 / 3)
+    assert log["Task/success_by_bearing/+x"] == 1.0 and log["Task/success_by_bearing/-x"] == 0.5
+    assert log["Task/success_by_bearing/+y"].isnan()  # its episode has not ended
+    # a new goal for world 1 only (now toward -y): its next finished episode counts there, the others keep theirs
+    task.set_goals(torch.tensor([[0.5, 0.0, 0.8], [0.4, -0.1, 0.8], [0.3, 0.01, 0.8], [0.4, 0.1, 0.8]]),
+                   torch.eye(3).repeat(4, 1, 1))
+    outcomes.start(task.planar_offset(start), torch.tensor([False, True, False, False]))
+    outcomes.end(torch.tensor([False, True, False, True]), task, start)  # both fail: the box stayed at the start
+    log = outcomes.log()
+    assert log["Task/success_by_bearing/-y"] == 0.0 and log["Task/success_by_bearing/-x"] == 1.0
+    assert log["Task/success_by_bearing/+y"] == 0.0
+    assert BoxTask(TaskCfg(name="orientation"), 4, "cpu").planar_offset(start) is None
+
+
 @pytest.mark.parametrize("name,size", [("orientation", 9), ("position", 3), ("pose", 12)])
 def test_relative_goal_view_is_zero_at_the_goal(name, size):
     """``goal_observation=relative`` shows what is left to do: p_g - p and R_g R^T (the identity at the goal)."""
@@ -240,6 +268,11 @@ def test_two_iteration_hrl_run_of_each_task(skill_checkpoint, tmp_path, task):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "[hrl] iteration 2/2" in proc.stdout
     _check_events(out, ("Task/success_rate", "Task/mean_reward_per_step", "Task/step_reward", "Safety/safety_rate"))
+    bearing_tags = ("Task/success_by_bearing/+x", "Task/success_by_bearing/-x+y")
+    if task == "orientation":  # no position goal, no bearing
+        assert not any("success_by_bearing" in tag for tag in _scalar_tags(out))
+    else:
+        _check_events(out, bearing_tags)
     # the first episodes (T = 30) end half-way through iteration 1 (6 skills x n = 10): it logs their rate
     for tag in ("Safety/safety_rate", "Task/success_rate"):
         values = _event_values(out, tag)
@@ -298,12 +331,16 @@ def _event_values(run_dir: Path, tag: str) -> list[float]:
     return [s.value for s in events.Scalars(tag)]
 
 
-def _check_events(run_dir: Path, tags: tuple[str, ...]) -> None:
+def _scalar_tags(run_dir: Path) -> set[str]:
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     events = EventAccumulator(str(run_dir))
     events.Reload()
-    found = set(events.Tags()["scalars"])
+    return set(events.Tags()["scalars"])
+
+
+def _check_events(run_dir: Path, tags: tuple[str, ...]) -> None:
+    found = _scalar_tags(run_dir)
     for tag in tags:
         assert any(t == tag or t.endswith("/" + tag) for t in found), (tag, sorted(found))
 

@@ -94,6 +94,12 @@ class BoxTask(GoalTask):
             yaw = yaw + yaw_of(box_pose[:, 3:].reshape(n, 3, 3))
         return torch.cat([position, yaw_rotation(yaw).reshape(n, 9)], dim=-1)
 
+    def planar_offset(self, box_pose: torch.Tensor) -> torch.Tensor | None:
+        """p_g - p in x, y for the position and pose tasks (None for orientation)."""
+        if self.name == "orientation":
+            return None
+        return self.goal[:, :2] - box_pose[:, :2]
+
     def set_goals(self, position: torch.Tensor, rotation: torch.Tensor) -> None:
         """Set every world's goal explicitly (tests, scripted evaluations)."""
         self.goal.copy_(torch.cat([position, rotation.reshape(self.num_envs, 9)], dim=-1))

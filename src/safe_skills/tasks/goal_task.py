@@ -99,6 +99,11 @@ class GoalTask:
         """Bool per world: within the task's tolerance(s)."""
         raise NotImplementedError
 
+    def planar_offset(self, scene: torch.Tensor) -> torch.Tensor | None:
+        """(N, 2) the goal's position minus ``scene``'s in the table plane (world frame), or None for a task
+        without a position goal; the outcomes log success per compass sector of it, taken when the goal is drawn."""
+        return None
+
     # shared ------------------------------------------------------------------------------------------------
     def resample(self, scene: torch.Tensor, mask: torch.Tensor | None = None) -> None:
         """Draw new goals for the worlds in ``mask`` (all when ``None``) around their current scene."""

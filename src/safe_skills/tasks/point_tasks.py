@@ -59,6 +59,10 @@ class PointReachTask(GoalTask):
     def _relative(self, position: torch.Tensor) -> torch.Tensor:
         return self.goal - position
 
+    def planar_offset(self, position: torch.Tensor) -> torch.Tensor:
+        """p_g - p."""
+        return self.goal - position
+
     def errors(self, position: torch.Tensor) -> dict[str, torch.Tensor]:
         """``position_error``: the distance to the goal (m)."""
         return {"position_error": self.distance(position)}

@@ -7,7 +7,9 @@
 A task reads the scene through the env's discovery group (the box pose, the point's position). Both wrappers
 draw a fresh goal whenever a world resets and log, on the device, next to the env's safety statistics
 (``extras["log"]``): per finished episode the success rate, the final errors and the mean of the paper's reward
-per control step, minus the distance to the goal (NaN until an episode has finished); and every step
+per control step, minus the distance to the goal (NaN until an episode has finished), and for tasks with a position
+goal the success per compass sector of the goal's offset from where the episode started
+(``Task/success_by_bearing/+x`` ... ``/+x-y``: which directions the skills carry the box); and every step
 ``Task/step_reward``, minus the mean distance after that step (for HRL, the mean over the skill just run).
 These are the paper's measure whatever ``task.reward`` trains on.
 """
@@ -18,6 +20,7 @@ import torch
 from tensordict import TensorDict
 
 from safe_skills.envs.wrapper import ConditionedEnv, VecEnvWrapper
+from safe_skills.evaluation.metrics import COMPASS_SECTORS, compass_sectors
 from safe_skills.skills.skill_policy import FrozenSkills
 from safe_skills.tasks.goal_task import GoalTask
 
@@ -30,6 +33,17 @@ class _EpisodeOutcomes:
         self.success, self.finished, self.mean_reward = zeros(), zeros(), zeros()
         self.errors = {name: zeros() for name in error_names}
         self.reward_sum, self.steps = zeros(), zeros()
+        self.bearing: torch.Tensor | None = None
+        """(N,) compass sector of the running episode's goal offset (tasks with a position goal), and
+        ``finished_bearing`` that of each world's last finished episode."""
+        self.finished_bearing = torch.zeros(num_envs, dtype=torch.long, device=device)
+
+    def start(self, offset: torch.Tensor | None, mask: torch.Tensor | None = None) -> None:
+        """Note the goal offsets (N, 2) of episodes starting now (where ``mask``; all when None)."""
+        if offset is None:
+            return
+        sector = compass_sectors(offset)
+        self.bearing = sector if self.bearing is None or mask is None else torch.where(mask, sector, self.bearing)
 
     def accumulate(self, distance: torch.Tensor, mask: torch.Tensor | None = None) -> None:
         """Add one control step's paper reward, -distance (only where ``mask``)."""
@@ -45,6 +59,8 @@ class _EpisodeOutcomes:
         for name, value in task.errors(final_scene).items():
             self.errors[name] = torch.where(done, value, self.errors[name])
         self.success = torch.where(done, task.success(final_scene).float(), self.success)
+        if self.bearing is not None:
+            self.finished_bearing = torch.where(done, self.bearing, self.finished_bearing)
         self.mean_reward = torch.where(done, self.reward_sum / self.steps.clamp_min(1), self.mean_reward)
         self.finished = torch.where(done, torch.ones_like(self.finished), self.finished)
         self.reward_sum.masked_fill_(done, 0.0)
@@ -62,6 +78,10 @@ class _EpisodeOutcomes:
         mean = lambda x: (x * self.finished).sum() / count  # noqa: E731
         out = {"Task/success_rate": mean(self.success), "Task/mean_reward_per_step": mean(self.mean_reward)}
         out.update({f"Task/final_{name}": mean(value) for name, value in self.errors.items()})
+        if self.bearing is not None:  # per sector: NaN until an episode toward it has finished
+            for i, sector in enumerate(COMPASS_SECTORS):
+                here = self.finished * (self.finished_bearing == i).float()
+                out[f"Task/success_by_bearing/{sector}"] = (self.success * here).sum() / here.sum()
         return out
 
 
@@ -75,12 +95,14 @@ class _TaskState:
         names = tuple(task.errors(scene).keys())
         self.outcomes = _EpisodeOutcomes(env.num_envs, torch.device(env.device), names)
         task.resample(scene)
+        self.outcomes.start(task.planar_offset(scene))
         self.distance = task.distance(scene)
         """d(s_t, g) of every world's current state: the ``progress`` reward's starting point."""
 
     def redraw(self, scene: torch.Tensor, mask: torch.Tensor | None) -> None:
         """New goals where ``mask`` (all when ``None``), and the distance from ``scene`` to them."""
         self.task.resample(scene, mask)
+        self.outcomes.start(self.task.planar_offset(scene), mask)
         d = self.task.distance(scene)
         self.distance = d if mask is None else torch.where(mask, d, self.distance)
 
