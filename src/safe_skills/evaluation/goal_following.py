@@ -82,10 +82,9 @@ def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horiz
         return skills.goal_skill(box_pose, target)
 
     def learned(box_pose: torch.Tensor, state: torch.Tensor, switch: torch.Tensor) -> torch.Tensor:
-        goal_features = BOX_FEATURES.read(goal_of(box_pose))
-        if in_use and not bool(switch.any()):
+        if in_use and not bool(switch.any()):  # the first call (the reset) always chooses, drawing the goals
             return in_use[0]
-        z = selector.choose(state, BOX_FEATURES.read(box_pose), goal_features, scale, angular,
+        z = selector.choose(state, BOX_FEATURES.read(box_pose), BOX_FEATURES.read(goal_of(box_pose)), scale, angular,
                             in_use=in_use[0] if in_use else None, keep=~switch if in_use else None,
                             hold=replan_every)
         in_use[:] = [z]
@@ -105,7 +104,7 @@ def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horiz
     path_err = (rec.box_positions[..., :2] - goal[None, :, :2]).norm(dim=-1)  # (horizon + 1, N)
     return {
         "kind": kind, "method": "metra" if selector is None else "learned", "num_goals": n, "replan_every": replan_every, "horizon": horizon,
-        "position_tolerance": float(goal_cfg.position_tolerance),
+        "position_tolerance": tolerance,
         "rotation_tolerance": float(goal_cfg.rotation_tolerance),
         "position_success_rate": float(pos_ok.float().mean()),
         "pose_success_rate": float(task.success(final).float().mean()),
