@@ -102,6 +102,53 @@ def test_impedance_steps_from_the_current_position_keep_a_held_action_moving():
         ActionCfg(target_reference="here")
 
 
+def test_action_smoothing_filters_the_command_and_settles_where_the_raw_action_does():
+    """env.action.smoothing = alpha: the law acts on a_f <- a_f + alpha (a - a_f); a held action ends at the same
+    posture, an alternating (noise-like) one moves the joint far less, a reset starts a_f at 0."""
+    alpha, j = 0.25, J("right_j4")
+    raw = make_env(num_envs=2, deterministic_reset=True)
+    smooth = make_env(num_envs=2, deterministic_reset=True, action_cfg=ActionCfg(smoothing=alpha))
+    half = 0.5 * (raw.spec.upper[j] - raw.spec.lower[j])
+    held = torch.zeros(2, 14)
+    held[1, j] = -0.5
+    q = {}
+    with torch.inference_mode():
+        for k in range(1, 51):
+            for name, env in (("raw", raw), ("smooth", smooth)):
+                env.step(held)
+                q[name] = env._views["joint_q"].numpy()[:, env.layout.robot_q_start + j].copy()
+            if k in (1, 3):  # the filter's state and the equilibrium it sets, after k control steps
+                expected = -0.5 * (1.0 - (1.0 - alpha) ** k)
+                assert smooth._filtered_actions.numpy()[1, j] == pytest.approx(expected, rel=1e-5)
+                assert smooth._targets.numpy()[1, j] == pytest.approx(HOME_POSE[j] + expected * half, abs=1e-5)
+                assert raw._targets.numpy()[1, j] == pytest.approx(HOME_POSE[j] - 0.5 * half, abs=1e-5)
+    assert abs(q["smooth"][0] - HOME_POSE[j]) < 1e-3  # a = 0 holds home either way
+    assert abs(q["smooth"][1] - q["raw"][1]) < 0.01 and abs(q["raw"][1] - HOME_POSE[j]) > 0.3  # same posture, 2 s
+    # an action that flips sign every step (sampling noise at its worst): the filtered joint hardly moves
+    swing = {}
+    with torch.inference_mode():
+        for name, env in (("raw", raw), ("smooth", smooth)):
+            env.reset()
+            path = []
+            for k in range(30):
+                env.step(held * (1.0 if k % 2 else -1.0))
+                path.append(env._views["joint_q"].numpy()[1, env.layout.robot_q_start + j])
+            swing[name] = float(np.abs(np.diff(path[10:])).mean())  # the joint's step-to-step motion
+    assert swing["smooth"] < 0.3 * swing["raw"]  # measured: 0.0027 against 0.0188 rad
+    # a reset starts the filter at 0; a non-finite entry counts and acts as 0, the filter stays finite
+    with torch.inference_mode():
+        smooth.step(torch.full((2, 14), 0.2))
+        before = smooth._filtered_actions.numpy().copy()
+        smooth.reset(torch.tensor([False, True]))
+        assert np.abs(smooth._filtered_actions.numpy()[1]).max() == 0.0
+        np.testing.assert_array_equal(smooth._filtered_actions.numpy()[0], before[0])  # the other world keeps it
+        bad = torch.zeros(2, 14)
+        bad[0, 0] = float("nan")
+        smooth.step(bad)
+    assert smooth.fault_totals()["nonfinite_actions"] == 1 and np.isfinite(smooth._filtered_actions.numpy()).all()
+    assert "a_f" in smooth.describe_actions()["filter"] and raw.describe_actions()["smoothing"] == 1.0
+
+
 def test_impedance_torque_saturates_at_the_effort_limit_and_is_logged():
     env = make_env(num_envs=1, deterministic_reset=True)
     with torch.inference_mode():
@@ -192,6 +239,9 @@ def test_bad_action_config_names_the_key():
         ActionCfg(stiffness_hz=0.0)
     with pytest.raises(ConfigError, match="env.action.stiffness"):
         ActionCfg(stiffness=[1.0] * 3)
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(ConfigError, match="env.action.smoothing"):
+            ActionCfg(smoothing=bad)
 
 
 def test_a_step_replayed_from_a_captured_graph_is_the_step_launched_directly():

@@ -32,3 +32,4 @@ action:                 # how a in [-1, 1]^14 becomes torques (src/safe_skills/e
   stiffness: null       # or 14 stiffnesses in N m / rad
   target_range: 1.0     # a = +-1 moves the equilibrium by this fraction of the joint's half-range (clipped to the range)
   target_reference: home  # from where: home (a is an absolute posture) or current (a step from the joint's present position, each control step; use a small target_range, e.g. 0.1)
+  smoothing: 1.0        # alpha of a first-order filter on a (a_f += alpha (a - a_f) per control step; the law acts on a_f); 1: none

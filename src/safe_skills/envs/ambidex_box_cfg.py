@@ -103,6 +103,10 @@ class ActionCfg:
     """a = +-1 moves the equilibrium by this fraction of the joint's half-range from q_ref (then clipped)."""
     target_reference: str = "home"
     """q_ref of the impedance law: ``home`` (absolute postures) or ``current`` (steps from the present position)."""
+    smoothing: float = 1.0
+    """alpha of a first-order filter on the commanded action, a_f <- a_f + alpha (a - a_f) once per control step,
+    the action law then acting on a_f (a_f starts at 0 at every reset). 1 = no filter. Below 1 the policy's sampling
+    noise is averaged over about 1 / alpha steps while a held action still settles where it did."""
 
     def __post_init__(self) -> None:
         require(self.type in ("impedance", "torque"), "env.action.type", self.type, "impedance or torque")
@@ -110,6 +114,8 @@ class ActionCfg:
         require(0.0 <= self.damping_ratio <= 10.0, "env.action.damping_ratio", self.damping_ratio, "a value in [0, 10]")
         require(self.target_reference in TARGET_REFERENCES, "env.action.target_reference", self.target_reference,
                 " or ".join(TARGET_REFERENCES))
+        require(0.0 < self.smoothing <= 1.0, "env.action.smoothing", self.smoothing,
+                "a filter rate in (0, 1] (1: no filter)")
         require(0.0 < self.target_range <= 2.0, "env.action.target_range", self.target_range, "a value in (0, 2]")
         if self.stiffness is not None:
             require(len(self.stiffness) == 14 and all(k > 0 for k in self.stiffness), "env.action.stiffness",

@@ -177,6 +177,8 @@ class AmbidexBoxEnv(WarpVecEnv):
         zeros = lambda shape, dtype: wp.zeros(shape, dtype=dtype, device=dev)  # noqa: E731
         self._actions = zeros((n, self.num_actions), wp.float32)
         self._targets = zeros((n, self.num_actions), wp.float32)  # the impedance law's q* for this control step
+        self._smoothing = float(self.cfg.action.smoothing)
+        self._filtered_actions = zeros((n, self.num_actions), wp.float32)  # a_f of env.action.smoothing (a = 0: home)
         self._rng_counter = zeros(n, wp.int32)
         self._episode_length = zeros(n, wp.int32)
         self._fault = zeros(n, wp.int32)
@@ -240,6 +242,10 @@ class AmbidexBoxEnv(WarpVecEnv):
             "names": list(self.spec.joint_names),
             "type": a.type,
             "clamp": "each entry is clamped to [-1, 1] first; a non-finite entry becomes 0",
+            "smoothing": a.smoothing,
+            "filter": ("none: the law acts on a" if a.smoothing >= 1.0 else
+                       f"once per control step a_f <- a_f + {a.smoothing} (a - a_f), a_f = 0 at a reset; "
+                       "the law below acts on a_f in place of a"),
             "control_hz": 1.0 / self.control_dt,
             "physics_hz": sim.physics_hz,
             "decimation": self.decimation,
@@ -288,15 +294,21 @@ class AmbidexBoxEnv(WarpVecEnv):
         """The action law at the current state: impedance before every physics step, torque once per policy step."""
         n, dev, lay = self.num_envs, self._wp_device, self.layout
         speed_limited = int(self.sim_cfg.motor_speed_limit)
+        actions = self._actions
+        if self._smoothing < 1.0:  # the law acts on the filtered action a_f (env.action.smoothing)
+            actions = self._filtered_actions
+            if first:
+                wp.launch(K.smooth_actions_kernel, dim=(n, self.num_actions), device=dev, inputs=[
+                    self._actions, self._smoothing, self._filtered_actions, self._nonfinite_actions])
         if self.cfg.action.type == "torque":
             if first:
                 wp.launch(K.apply_actions_kernel, dim=(n, self.num_actions), device=dev, inputs=[
-                    self._actions, self._effort_limit, self._velocity_limit, speed_limited, views["joint_qd"],
+                    actions, self._effort_limit, self._velocity_limit, speed_limited, views["joint_qd"],
                     lay.robot_qd_start, self._joint_f, self._nonfinite_actions])
             return
         if first:
             wp.launch(K.impedance_target_kernel, dim=(n, self.num_actions), device=dev, inputs=[
-                self._actions, self._home_q, self._target_half_range, self._joint_lower, self._joint_upper,
+                actions, self._home_q, self._target_half_range, self._joint_lower, self._joint_upper,
                 self._target_from_current, views["joint_q"], lay.robot_q_start, self._targets, self._nonfinite_actions])
         wp.launch(K.impedance_torque_kernel, dim=(n, self.num_actions), device=dev, inputs=[
             self._targets, self._stiffness, self._damping, self._effort_limit, self._velocity_limit, speed_limited,
@@ -384,6 +396,9 @@ class AmbidexBoxEnv(WarpVecEnv):
             ],
             device=dev,
         )
+        if self._smoothing < 1.0:
+            wp.launch(K.reset_filtered_actions_kernel, dim=(self.num_envs, self.num_actions), device=dev,
+                      inputs=[self._reset_world_mask, self._filtered_actions])
         wp.launch(
             K.articulation_mask_kernel,
             dim=self.model.articulation_count,

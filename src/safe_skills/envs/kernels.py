@@ -69,6 +69,34 @@ def apply_actions_kernel(
 
 
 @wp.kernel
+def smooth_actions_kernel(
+    actions: wp.array2d(dtype=wp.float32),
+    smoothing: wp.float32,
+    filtered: wp.array2d(dtype=wp.float32),
+    nonfinite_actions: wp.array(dtype=wp.int32),
+):
+    """First-order filter of the commanded action, once per control step (``env.action.smoothing`` = alpha < 1).
+
+    a_f <- a_f + alpha (clamp(a, -1, 1) - a_f); the action law then reads a_f. Non-finite actions count and act as 0.
+    """
+    w, j = wp.tid()
+    a = actions[w, j]
+    if not wp.isfinite(a):
+        a = 0.0
+        wp.atomic_add(nonfinite_actions, 0, 1)
+    previous = filtered[w, j]
+    filtered[w, j] = previous + smoothing * (wp.clamp(a, -1.0, 1.0) - previous)
+
+
+@wp.kernel
+def reset_filtered_actions_kernel(reset_world_mask: wp.array(dtype=wp.bool), filtered: wp.array2d(dtype=wp.float32)):
+    """Start the action filter of the reset worlds at a = 0 (the home posture under the impedance law)."""
+    w, j = wp.tid()
+    if reset_world_mask[w]:
+        filtered[w, j] = 0.0
+
+
+@wp.kernel
 def impedance_target_kernel(
     actions: wp.array2d(dtype=wp.float32),
     home_q: wp.array(dtype=wp.float32),
