@@ -149,6 +149,32 @@ def test_action_smoothing_filters_the_command_and_settles_where_the_raw_action_d
     assert "a_f" in smooth.describe_actions()["filter"] and raw.describe_actions()["smoothing"] == 1.0
 
 
+#: a posture whose pad centres (IK on the URDF, pad orientation kept as at home) meet at the box's centre line
+#: (y = 0) 20 cm toward the robot (x = 0.22), z = 0.80: the pads squeeze the box and drag it back
+SQUEEZE_AND_PULL = [0.214, 0.296, 0.048, -0.159, 0.26, 0.402, -0.101,
+                    0.214, -0.296, -0.048, -0.159, -0.26, 0.402, 0.101]
+
+
+def test_the_box_can_be_pulled_toward_the_robot_safely_but_not_under_unfiltered_noise():
+    """The known answer behind env.action.smoothing: a held squeeze-and-pull posture moves the box toward the robot
+    (-x) within every constraint; the same posture with per-step action noise of 0.1 (a trained policy's noise is
+    larger) trips the contact-force limit in most worlds, and through the filter (alpha = 0.2) in few."""
+    def run(noise: float, smoothing: float) -> tuple[np.ndarray, np.ndarray]:
+        env = make_env(num_envs=16, seed=1, episode_length=200, action_cfg=ActionCfg(smoothing=smoothing))
+        start = env.get_observations()["policy"][:, :3].numpy().copy()
+        g = torch.Generator().manual_seed(0)
+        pull = torch.tensor(SQUEEZE_AND_PULL)
+        seen, end = run_script(env, lambda t: pull + noise * torch.randn(16, 14, generator=g), 75)
+        return seen, end - start
+
+    seen, moved = run(0.0, 1.0)
+    assert (seen == 0).all() and moved[:, 0].mean() < -0.03  # measured: every world safe, -5.2 cm on average
+    seen, _ = run(0.1, 1.0)
+    assert (seen & BIT["contact_force"] != 0).mean() > 0.6  # measured: all 16 worlds
+    seen, moved = run(0.1, 0.2)
+    assert (seen != 0).mean() < 0.25 and moved[:, 0].mean() < -0.02  # measured: none, -4.6 cm
+
+
 def test_impedance_torque_saturates_at_the_effort_limit_and_is_logged():
     env = make_env(num_envs=1, deterministic_reset=True)
     with torch.inference_mode():
