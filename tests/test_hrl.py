@@ -256,6 +256,13 @@ def test_hrl_applies_the_skills_actions_as_their_training_did(skill_checkpoint, 
     assert "the skills' action law" in printed and "env.decimation: 4 -> 2" in printed
     assert "env.action.target_reference: 'current' -> 'home'" in printed
     assert runner.run_config["env"]["decimation"] == 2  # what a resume compares against
+    # a checkpoint from before env.action.smoothing existed ran unfiltered: its skills keep running so
+    older = {k: v for k, v in runner.run_config.items()}
+    older["env"] = {**older["env"], "action": {k: v for k, v in older["env"]["action"].items() if k != "smoothing"}}
+    filtered = cfg.copy()
+    filtered.env.action.smoothing = 0.2
+    adopted, changes = hrl.with_skill_control(filtered, older)
+    assert adopted.env.action.smoothing == 1.0 and "env.action.smoothing: 0.2 -> 1.0" in changes
     adopted, changes = hrl.with_skill_control(cfg, {"env": {"name": "pointmass", "damping": 3.0}})
     assert changes == [] and adopted.env.decimation == 4  # another scene's settings are not mixed in
 

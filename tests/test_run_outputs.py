@@ -86,6 +86,11 @@ def test_config_differences_name_every_changed_leaf():
            "train": {"max_iterations": 40}}
     diffs = config_differences(saved, now, ("env", "algo"), ignored=("env.num_envs",))
     assert diffs == ["env.episode_length: checkpoint 300, now 200", "algo.new: checkpoint '<absent>', now 1"]
+    # a key added after the checkpoint was written reads as the value it ran under (KEYS_ADDED_LATER)
+    now["env"]["action"] = {"smoothing": 1.0, "target_reference": "current"}
+    diffs = config_differences(saved, now, ("env",), ignored=("env.num_envs",))
+    assert diffs == ["env.action.target_reference: checkpoint 'home', now 'current'",
+                     "env.episode_length: checkpoint 300, now 200"]
 
 
 @pytest.fixture(scope="module")

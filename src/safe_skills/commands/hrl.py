@@ -13,7 +13,8 @@ from safe_skills.commands.common import (check_device, check_env_config, check_s
 from safe_skills.commands.threads import apply_threads, check_threads, threads_note
 from safe_skills.config_utils import ConfigError, check_finite_config, require
 from safe_skills.runners.budget import ENV_STEPS, ITERATIONS, TrainingBudget, check_budget_settings
-from safe_skills.runners.checkpoints import CheckpointError, flatten_config
+from safe_skills.runners.checkpoints import (KEYS_ADDED_LATER, CheckpointError, flatten_config,
+                                              with_keys_added_later)
 
 ALGOS = ("hrl", "saferl")
 
@@ -35,7 +36,9 @@ def with_skill_control(cfg: DictConfig, run_config: dict) -> tuple[DictConfig, l
     another, so the downstream env must apply their actions as their training did."""
     if (run_config.get("env") or {}).get("name") != OmegaConf.select(cfg, "env.name"):
         return cfg, []  # another scene: build() reports the mismatch of states and actions
-    leaves = [(key, value) for key, value in flatten_config(run_config).items()
+    ours = [key for key in KEYS_ADDED_LATER if OmegaConf.select(cfg, key, default=None) is not None]
+    theirs_flat = with_keys_added_later(flatten_config(run_config), ours)  # older skills: the law they ran
+    leaves = [(key, value) for key, value in theirs_flat.items()
               if any(key == k or key.startswith(f"{k}.") for k in SKILL_CONTROL_KEYS)]
     cfg, changes = cfg.copy(), []
     with open_dict(cfg):

@@ -142,17 +142,33 @@ def flatten_config(tree: Any, prefix: str = "") -> dict[str, Any]:
     return {prefix: tree}
 
 
+KEYS_ADDED_LATER: dict[str, Any] = {"env.action.target_reference": "home", "env.action.smoothing": 1.0}
+"""Run-config keys added after some checkpoints were written, with the value those checkpoints ran under: where a
+saved config lacks one that the present config has, it is read as this value."""
+
+
+def with_keys_added_later(saved_flat: dict[str, Any], present: Iterable[str]) -> dict[str, Any]:
+    """``saved_flat`` (a flattened run config) with :data:`KEYS_ADDED_LATER` filled in where ``present`` has them."""
+    present = set(present)
+    filled = dict(saved_flat)
+    for key, value in KEYS_ADDED_LATER.items():
+        if key in present and key not in filled:
+            filled[key] = value
+    return filled
+
+
 def config_differences(saved: Mapping, current: Mapping, sections: Iterable[str],
                        ignored: Iterable[str] = ()) -> list[str]:
     """``key: checkpoint A, now B`` for every leaf of ``sections`` that differs between two run configs.
 
-    A key missing on one side counts as a difference; ``ignored`` keys (dotted) are left out.
+    A key missing on one side counts as a difference (but for :data:`KEYS_ADDED_LATER`); ``ignored`` keys (dotted)
+    are left out.
     """
     ignored = set(ignored)
     diffs = []
     for section in sections:
-        old = flatten_config(saved.get(section, {}), section)
         new = flatten_config(current.get(section, {}), section)
+        old = with_keys_added_later(flatten_config(saved.get(section, {}), section), new)
         for key in sorted(set(old) | set(new)):
             if key in ignored or old.get(key, "<absent>") == new.get(key, "<absent>"):
                 continue
