@@ -209,6 +209,40 @@ def test_closest_path_cost_scores_the_least_distance_and_bad_values_are_refused(
         GoalToSkillCfg(path_cost="sum")
 
 
+class PassOrStay(nn.Module):
+    """A known forward model: skills with z_0 > 0.5 move the features along +x by 1 cm a step; all others stay."""
+
+    horizons = HORIZONS
+
+    def forward(self, state: torch.Tensor, skill: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        steps = torch.tensor(self.horizons, dtype=skill.dtype).view(-1, 1)
+        moves = (skill[..., :1] > 0.5).to(skill.dtype).unsqueeze(-2)  # (..., 1, 1)
+        along_x = torch.tensor([0.01, 0.0], dtype=skill.dtype)
+        return moves * steps * along_x, state
+
+
+@pytest.mark.parametrize("plan_depth", [1, 2])
+def test_settle_within_scores_near_worlds_by_the_mean_so_they_stop_at_the_goal(plan_depth):
+    # world 0 is 1 cm from its goal (0.2 tolerances), world 1 is 4 cm away; both along +x
+    current, goal = torch.zeros(2, 2), torch.tensor([[0.01, 0.0], [0.04, 0.0]])
+    scale, angular = torch.tensor([0.05, 0.05]), torch.tensor([False, False])
+    args = (torch.zeros(2, 5), current, goal, scale, angular)
+    kwargs = dict(skill_dim=3, num_candidates=64, device="cpu", seed=0, plan_depth=plan_depth, later_candidates=16)
+    passes = GoalSkillSelector(PassOrStay(), path_cost="closest", **kwargs).choose(*args)[:, 0] > 0.5
+    settles = GoalSkillSelector(PassOrStay(), path_cost="closest", settle_within=0.5, **kwargs).choose(*args)[:, 0] > 0.5
+    assert settles[0].item() is False  # the near world stays (mean 0.2 against 0.35 passing through; pairs: 0.2, 0.475)
+    if plan_depth == 1:  # (pairs under closest tie: staying first and passing second also scores 0)
+        assert passes.tolist() == [True, True]  # closest: heading through the goal scores 0 for both worlds
+        assert settles[1].item() is True  # the far world still heads on
+    on_mean = GoalSkillSelector(PassOrStay(), path_cost="mean", settle_within=0.5, **kwargs).choose(*args)[:, 0] > 0.5
+    assert on_mean[0].item() is False  # under mean the setting changes nothing
+    with pytest.raises(ValueError, match="settle_within"):
+        GoalSkillSelector(PassOrStay(), path_cost="closest", settle_within=float("nan"), **kwargs)
+    for bad in (-0.1, float("inf")):
+        with pytest.raises(ConfigError, match="eval.goal.learned.settle_within"):
+            GoalToSkillCfg(settle_within=bad)
+
+
 def test_a_skill_held_k_steps_stops_only_from_the_horizon_nearest_k():
     horizons = (1, 2, 4, 8, 16, 25)
     assert stoppable_horizons(horizons, 1).tolist() == [True] * 6

@@ -41,6 +41,7 @@ goal_map:               # the learned goal-to-skill map as omega's teacher or pr
     plan_depth: 2
     later_candidates: 32
     path_cost: mean
+    settle_within: 0.0
     practice_rounds: 1
     hidden_dims: [256, 256]
     epochs: 60

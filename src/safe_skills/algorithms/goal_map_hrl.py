@@ -152,7 +152,8 @@ class GoalMapPrior:
                 "horizons": list(model.horizons), "num_features": model.num_features,
                 "hidden_dims": [layer.out_features for layer in model.net if isinstance(layer, torch.nn.Linear)][:-1],
                 "candidates": sel.num_candidates, "plan_depth": sel.plan_depth,
-                "later_candidates": sel.later_candidates, "path_cost": sel.path_cost}
+                "later_candidates": sel.later_candidates, "path_cost": sel.path_cost,
+                "settle_within": sel.settle_within}
 
     @classmethod
     def from_state(cls, state: dict, view: TaskGoalView, hold: int, device: torch.device | str,
@@ -165,7 +166,8 @@ class GoalMapPrior:
         model.requires_grad_(False)
         selector = GoalSkillSelector(model, int(state["skill_dim"]), int(state["candidates"]), device, seed=seed,
                                      plan_depth=int(state["plan_depth"]),
-                                     later_candidates=int(state["later_candidates"]), path_cost=str(state["path_cost"]))
+                                     later_candidates=int(state["later_candidates"]), path_cost=str(state["path_cost"]),
+                                     settle_within=float(state.get("settle_within", 0.0)))
         return cls(selector, view, hold)
 
 

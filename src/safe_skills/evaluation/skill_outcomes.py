@@ -133,7 +133,7 @@ def learn_goal_to_skill(env, skills: FrozenSkills, features: GoalFeatures, cfg: 
         model, report = fit_outcome_model(OutcomeSamples.concat(samples), cfg, seed=seed)
         selector = GoalSkillSelector(model, skills.skill_dim, cfg.candidates, env.device, seed=seed + r,
                                      plan_depth=cfg.plan_depth, later_candidates=cfg.later_candidates,
-                                     path_cost=cfg.path_cost)
+                                     path_cost=cfg.path_cost, settle_within=cfg.settle_within)
         if r < rounds:
             say(f"practice round {r + 1}/{rounds}: following practice goals with the map for {steps} steps "
                 f"({time.perf_counter() - t0:.0f} s in)")

@@ -17,6 +17,7 @@ AMBIDEX box scene phi hardly sees the box's position (docs/results.md). Here the
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -54,6 +55,10 @@ class GoalToSkillCfg:
     the re-planning interval on, for it is held that long (skills that head straight through the goal). On the
     testbed ``closest`` reached all goals where ``mean`` reached half; on AMBIDEX's pose goals ``mean`` did better,
     the box going on moving after a switch (docs/eval.md)."""
+    settle_within: float = 0.0
+    """Worlds whose features are within this many goal tolerances of the goal score paths by ``mean`` whatever
+    ``path_cost`` says: near the goal the skill that gets there and stays wins over one that passes through
+    (``closest`` far away, ``mean`` near; 0: off)."""
     practice_rounds: int = 1
     """After the first fit: rounds of following practice goals (other goals than the measured ones) with the map,
     each ``steps`` long, whose transitions are added before fitting again (0: the prior's data alone)."""
@@ -79,6 +84,8 @@ class GoalToSkillCfg:
         require(self.plan_depth in (1, 2), f"{key}.plan_depth", self.plan_depth, "1 or 2")
         require(self.later_candidates >= 1, f"{key}.later_candidates", self.later_candidates, "an integer >= 1")
         require(self.path_cost in PATH_COSTS, f"{key}.path_cost", self.path_cost, " or ".join(PATH_COSTS))
+        require(math.isfinite(self.settle_within) and self.settle_within >= 0, f"{key}.settle_within",
+                self.settle_within, "a number >= 0 (goal tolerances; 0: off)")
         require(self.practice_rounds >= 0, f"{key}.practice_rounds", self.practice_rounds, "an integer >= 0")
         require(self.practice_replan_every >= 1, f"{key}.practice_replan_every", self.practice_replan_every,
                 "an integer >= 1")
@@ -365,14 +372,19 @@ class GoalSkillSelector:
     The candidates are ``num_candidates`` fresh skills from the unit sphere (the same for every world) and each
     world's skill in use. With ``plan_depth`` 1 a candidate's cost is :func:`path_costs`; with 2, the least mean of
     its own path cost and that of a second skill (one of ``later_candidates``) held from the state the model
-    predicts it reaches, starting where it ends (with ``path_cost`` ``closest``: the pair's least distance)."""
+    predicts it reaches, starting where it ends (with ``path_cost`` ``closest``: the pair's least distance). Worlds
+    within ``settle_within`` (in the goal's scale) of their goal are scored by ``mean`` whatever ``path_cost`` is."""
 
     def __init__(self, model: SkillOutcomeModel, skill_dim: int, num_candidates: int, device: torch.device | str,
-                 seed: int = 0, plan_depth: int = 1, later_candidates: int = 32, path_cost: str = "mean") -> None:
+                 seed: int = 0, plan_depth: int = 1, later_candidates: int = 32, path_cost: str = "mean",
+                 settle_within: float = 0.0) -> None:
         if path_cost not in PATH_COSTS:
             raise ValueError(f"path_cost={path_cost!r}: expected one of {PATH_COSTS}")
+        if not (math.isfinite(settle_within) and settle_within >= 0):
+            raise ValueError(f"settle_within={settle_within!r}: expected a number >= 0")
         self.model, self.skill_dim, self.num_candidates = model, int(skill_dim), int(num_candidates)
         self.plan_depth, self.later_candidates, self.path_cost = int(plan_depth), int(later_candidates), path_cost
+        self.settle_within = float(settle_within)
         self.device = torch.device(device)
         self.generator = torch.Generator(device=self.device).manual_seed(int(seed) + 313)
         self.weights = time_weights(model.horizons, self.device)
@@ -394,21 +406,47 @@ class GoalSkillSelector:
                  if self.plan_depth == 2 else None)
         per_world = candidates.shape[1] * (self.later_candidates if later is not None else 1)
         chunk = max(1, _MAX_EVALUATIONS // per_world)  # worlds scored at once: bounded memory with many worlds
+        settling = self._settling(current, goal, scale, angular)
         cost = torch.cat([self._costs(state[i: i + chunk], candidates[i: i + chunk], later, current[i: i + chunk],
-                                      goal[i: i + chunk], scale, angular, stoppable) for i in range(0, n, chunk)])
+                                      goal[i: i + chunk], scale, angular, stoppable,
+                                      None if settling is None else settling[i: i + chunk])
+                          for i in range(0, n, chunk)])
         best = cost.argmin(dim=1)
         if keep is not None and in_use is not None:
             best = torch.where(keep, torch.zeros_like(best), best)
         return candidates[torch.arange(n, device=state.device), best]
 
+    def _settling(self, current: torch.Tensor, goal: torch.Tensor, scale: torch.Tensor,
+                  angular: torch.Tensor) -> torch.Tensor | None:
+        """(N,) bool, True where a world is scored by ``mean`` although ``path_cost`` is ``closest`` (it is within
+        ``settle_within`` of its goal); None where every world is scored by ``path_cost``."""
+        if self.path_cost == "mean" or self.settle_within <= 0:
+            return None
+        return goal_distances(current, goal, scale, angular) <= self.settle_within
+
     def _costs(self, state: torch.Tensor, candidates: torch.Tensor, later: torch.Tensor | None, current: torch.Tensor,
-               goal: torch.Tensor, scale: torch.Tensor, angular: torch.Tensor, stoppable: torch.Tensor
-               ) -> torch.Tensor:
+               goal: torch.Tensor, scale: torch.Tensor, angular: torch.Tensor, stoppable: torch.Tensor,
+               settling: torch.Tensor | None = None) -> torch.Tensor:
         """(n, K) the cost of each world's candidates (pairs with ``later`` second skills when given); ``stoppable``
-        (H,) the first skill's horizons that ``closest`` scores."""
+        (H,) the first skill's horizons that ``closest`` scores; ``settling`` (n,) bool the worlds scored by ``mean``
+        instead."""
         n, k = candidates.shape[:2]
         predicted, reached_state = self.model(state.unsqueeze(1).expand(-1, k, -1), candidates)
-        cost = path_costs(predicted, current, goal, scale, angular, self.weights, self.path_cost, stoppable)  # (n, K)
+        cost = self._pair_costs(predicted, reached_state, later, current, goal, scale, angular, stoppable,
+                                self.path_cost)
+        if settling is not None and bool(settling.any()):
+            near = settling.nonzero().squeeze(1)
+            cost[near] = self._pair_costs(predicted[near], reached_state[near], later, current[near], goal[near],
+                                          scale, angular, stoppable, "mean")
+        return cost
+
+    def _pair_costs(self, predicted: torch.Tensor, reached_state: torch.Tensor, later: torch.Tensor | None,
+                    current: torch.Tensor, goal: torch.Tensor, scale: torch.Tensor, angular: torch.Tensor,
+                    stoppable: torch.Tensor, how: str) -> torch.Tensor:
+        """(n, K) the cost, scored by ``how``, of the candidates whose predicted feature changes are ``predicted``
+        (n, K, H, F) and predicted end states ``reached_state`` (n, K, S), each alone or as the first of a pair."""
+        n, k = predicted.shape[:2]
+        cost = path_costs(predicted, current, goal, scale, angular, self.weights, how, stoppable)  # (n, K)
         if later is None:
             return cost
         k2 = later.shape[0]
@@ -417,7 +455,7 @@ class GoalSkillSelector:
         end = current.unsqueeze(1) + predicted[:, :, -1]  # (n, K, F) where the first skill ends
         points = end[:, :, None, None, :] + second
         later_cost = reduce_path(goal_distances(points, goal[:, None, None, None, :], scale, angular), self.weights,
-                                 self.path_cost).min(dim=2).values
-        if self.path_cost == "closest":  # the pair's closest approach, by either skill
+                                 how).min(dim=2).values
+        if how == "closest":  # the pair's closest approach, by either skill
             return torch.minimum(cost, later_cost)
         return 0.5 * (cost + later_cost)

@@ -1,0 +1,111 @@
+#!/usr/bin/env python3
+"""Several goal-following planners on one fitted goal-to-skill map: which way of choosing skills reaches most goals.
+
+    python tools/goal_planners.py CHECKPOINT [--worlds 128] [--map MAP.pt] \
+        [--planners mean closest closest:1.0] [--replan-every 5] [--horizon 250] [--device cpu] [--seed 0]
+
+Fits the learned goal-to-skill map of ``safe-skills eval`` once (its defaults, ``conf/eval.yaml``'s
+``eval.goal.learned``: prior skills recorded for the goal horizon, one practice round), or loads one this tool saved
+before (``--map``; written next to the checkpoint as ``<name>.goal_map.pt`` when not given and not there yet), then
+follows the same position goals (drawn as the eval draws them, ``--seed``) with each planner of ``--planners``:
+``mean`` or ``closest`` (``eval.goal.learned.path_cost``), with ``:X`` the ``settle_within`` of X tolerances.
+Prints one line per planner: the share of goals within the tolerance at the end and at any step, the safety rate,
+and the success by the goal's compass bearing from the box's start. A fit takes 10-12 minutes on one CPU thread at
+128 worlds; each planner 5-7 minutes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def parse_planner(text: str) -> tuple[str, float]:
+    """``closest:1.0`` -> ("closest", 1.0); ``mean`` -> ("mean", 0.0)."""
+    from safe_skills.skills.goal_to_skill import PATH_COSTS
+
+    how, _, settle = text.partition(":")
+    if how not in PATH_COSTS:
+        raise SystemExit(f"--planners {text!r}: expected {' or '.join(PATH_COSTS)}, optionally with :SETTLE_WITHIN")
+    try:
+        value = float(settle) if settle else 0.0
+    except ValueError:
+        raise SystemExit(f"--planners {text!r}: the settle_within after ':' must be a number >= 0") from None
+    if not value >= 0:
+        raise SystemExit(f"--planners {text!r}: the settle_within after ':' must be a number >= 0")
+    return how, value
+
+
+def main() -> None:
+    """Parse the arguments, fit or load the map, follow the goals with each planner."""
+    from safe_skills.commands.eval import build_eval_env
+    from safe_skills.evaluation.goal_following import box_practice_goals, goal_following
+    from safe_skills.evaluation.metrics import bearing_summary
+    from safe_skills.evaluation.repertoire import goal_to_skill_cfg
+    from safe_skills.evaluation.skill_outcomes import BOX_FEATURES, learn_goal_to_skill
+    from safe_skills.skills.goal_to_skill import GoalSkillSelector, SkillOutcomeModel
+    from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("checkpoint")
+    parser.add_argument("--worlds", type=int, default=128)
+    parser.add_argument("--map", type=Path, default=None, help="a map this tool saved (default: next to the checkpoint)")
+    parser.add_argument("--planners", nargs="+", default=["mean", "closest", "closest:1.0"])
+    parser.add_argument("--replan-every", type=int, default=5)
+    parser.add_argument("--horizon", type=int, default=250, help="control steps per goal (the HRL task's T)")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", type=Path, default=None, help="also write the results here")
+    args = parser.parse_args()
+    planners = [parse_planner(p) for p in args.planners]
+    torch.set_num_threads(1)
+    goal_cfg = OmegaConf.load(ROOT / "conf" / "eval.yaml").eval.goal
+    cfg = goal_to_skill_cfg(goal_cfg)
+    ckpt = read_skill_checkpoint(args.checkpoint)
+    env = build_eval_env(ckpt, OmegaConf.create({"env": {"num_envs": args.worlds}, "seed": args.seed}), args.device,
+                         args.horizon)
+    skills = FrozenSkills(ckpt, args.device)
+    map_path = args.map or Path(args.checkpoint).with_suffix(".goal_map.pt")
+    if map_path.exists():
+        saved = torch.load(map_path, map_location=args.device, weights_only=True)
+        model = SkillOutcomeModel(int(saved["state_dim"]), int(saved["skill_dim"]), tuple(saved["horizons"]),
+                                  int(saved["num_features"]), tuple(saved["hidden_dims"])).to(args.device)
+        model.load_state_dict(saved["model"])
+        print(f"map loaded from {map_path}", flush=True)
+    else:
+        practice = box_practice_goals(goal_cfg, env.num_envs, env.device, seed=args.seed + 7919)
+        selector, report = learn_goal_to_skill(env, skills, BOX_FEATURES, cfg, steps=int(cfg.steps or args.horizon),
+                                               seed=args.seed + 31, stochastic=False, practice=practice,
+                                               log=lambda line: print(f"map: {line}", flush=True))
+        model = selector.model
+        print(f"map fitted: held-out R^2 after {cfg.horizons[-1]} steps {report.validation_r2[-1]}", flush=True)
+        torch.save({"model": model.state_dict(), "state_dim": model.state_dim, "skill_dim": skills.skill_dim,
+                    "horizons": list(model.horizons), "num_features": model.num_features,
+                    "hidden_dims": list(cfg.hidden_dims)}, map_path)
+        print(f"map saved to {map_path}", flush=True)
+    model.eval()
+    results = []
+    for how, settle in planners:
+        selector = GoalSkillSelector(model, skills.skill_dim, cfg.candidates, args.device, seed=args.seed,
+                                     plan_depth=cfg.plan_depth, later_candidates=cfg.later_candidates, path_cost=how,
+                                     settle_within=settle)
+        g = goal_following(env, skills, goal_cfg, seed=args.seed, horizon=args.horizon,
+                           replan_every=args.replan_every, stochastic=False, kind="position", selector=selector)
+        name = how + (f":{settle:g}" if settle else "")
+        results.append({"planner": name, **g})
+        print(f"{name}: within {g['position_tolerance']} m at the end {g['position_success_rate']:.3f}, at some step "
+              f"{g['position_reached_at_any_step_rate']:.3f}, final error {g['mean_final_position_error_m']:.3f} m, "
+              f"safety {g['safety_rate']:.3f}; by bearing: {bearing_summary(g['position_success_by_goal_bearing'])}",
+              flush=True)
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=1))
+
+
+if __name__ == "__main__":
+    main()
