@@ -42,8 +42,8 @@ eval:
       candidates: 64         # fresh skills from the unit sphere scored at every re-plan, besides the skill in use
       plan_depth: 2          # 1: score single skills (greedy); 2: score pairs of skills held horizons[-1] steps each, the second from the predicted state
       later_candidates: 32   # plan_depth 2: second skills scored after each first one
-      path_cost: mean        # a predicted path's cost: mean (its time-averaged distance) or closest (its least distance where a skill held until the next re-plan can stop; docs/eval.md)
-      settle_within: 0.0     # worlds within this many position tolerances of the goal score paths by mean whatever path_cost says (closest far, mean near; 0: off)
+      path_cost: closest     # a predicted path's cost: mean (its time-averaged distance) or closest (its least distance where a skill held until the next re-plan can stop; docs/eval.md)
+      settle_within: 1.0     # worlds within this many position tolerances of the goal score paths by mean whatever path_cost says (closest far, mean near; 0: off); with closest the best measured (docs/results.md)
       practice_rounds: 1     # then follow practice goals (other draws) with the map this many times, adding what it recorded, and fit again
       practice_replan_every: 5
       hidden_dims: [256, 256]

@@ -49,16 +49,18 @@ class GoalToSkillCfg:
     """1: score single skills; 2: score pairs (the first of ``candidates``, then one of ``later_candidates``)."""
     later_candidates: int = 32
     """plan_depth 2: second skills scored after each first one (fresh, the same for every world and first skill)."""
-    path_cost: str = "mean"
+    path_cost: str = "closest"
     """How a predicted path is scored (:func:`path_costs`): ``mean``, its time-averaged distance to the goal (skills
     that get there soon and stay), or ``closest``, its least distance at the horizons the skill can stop at, from
     the re-planning interval on, for it is held that long (skills that head straight through the goal). On the
     testbed ``closest`` reached all goals where ``mean`` reached half; on AMBIDEX's pose goals ``mean`` did better,
-    the box going on moving after a switch (docs/eval.md)."""
-    settle_within: float = 0.0
+    the box going on moving after a switch (docs/eval.md); with ``settle_within`` 1 ``closest`` is the default
+    (docs/results.md, "Stopping at the goal")."""
+    settle_within: float = 1.0
     """Worlds whose features are within this many goal tolerances of the goal score paths by ``mean`` whatever
     ``path_cost`` says: near the goal the skill that gets there and stays wins over one that passes through
-    (``closest`` far away, ``mean`` near; 0: off)."""
+    (``closest`` far away, ``mean`` near; 0: off). On AMBIDEX's position goals 1 reached 0.51-0.60 where ``mean``
+    reached 0.30-0.34 and ``closest`` alone 0.24-0.52 (docs/results.md)."""
     practice_rounds: int = 1
     """After the first fit: rounds of following practice goals (other goals than the measured ones) with the map,
     each ``steps`` long, whose transitions are added before fitting again (0: the prior's data alone)."""
