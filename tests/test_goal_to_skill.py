@@ -255,3 +255,17 @@ def test_a_skill_held_k_steps_stops_only_from_the_horizon_nearest_k():
     scale, angular, weights = torch.tensor([0.05, 0.05]), torch.tensor([False, False]), time_weights(HORIZONS)
     held = path_costs(paths, current, goal, scale, angular, weights, "closest", stoppable_horizons(HORIZONS, 4))
     assert torch.allclose(held, torch.tensor([[0.8]]), atol=1e-6)  # 4 cm past it, in units of 5 cm
+
+
+@pytest.mark.parametrize("argv, message", [(["--planners", "sum"], "expected mean or closest"),
+                                           (["--planners", "closest:-1"], "a number >= 0"),
+                                           ([], "does not exist")])
+def test_goal_planners_tool_names_a_bad_planner_or_checkpoint(argv, message, tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    tool = Path(__file__).resolve().parents[1] / "tools" / "goal_planners.py"
+    done = subprocess.run([sys.executable, str(tool), str(tmp_path / "missing.pt"), *argv], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode != 0 and message in done.stderr and "Traceback" not in done.stderr, done.stderr

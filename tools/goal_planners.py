@@ -49,6 +49,7 @@ def main() -> None:
     from safe_skills.evaluation.metrics import bearing_summary
     from safe_skills.evaluation.repertoire import goal_to_skill_cfg
     from safe_skills.evaluation.skill_outcomes import BOX_FEATURES, learn_goal_to_skill
+    from safe_skills.runners.checkpoints import CheckpointError
     from safe_skills.skills.goal_to_skill import GoalSkillSelector, SkillOutcomeModel
     from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
 
@@ -67,7 +68,10 @@ def main() -> None:
     torch.set_num_threads(1)
     goal_cfg = OmegaConf.load(ROOT / "conf" / "eval.yaml").eval.goal
     cfg = goal_to_skill_cfg(goal_cfg)
-    ckpt = read_skill_checkpoint(args.checkpoint)
+    try:
+        ckpt = read_skill_checkpoint(args.checkpoint)
+    except CheckpointError as error:
+        raise SystemExit(f"goal_planners: {error}") from None
     env = build_eval_env(ckpt, OmegaConf.create({"env": {"num_envs": args.worlds}, "seed": args.seed}), args.device,
                          args.horizon)
     skills = FrozenSkills(ckpt, args.device)
