@@ -38,7 +38,7 @@ eval:
     learned:                 # method=learned: f(s, z) -> the box's x, y, yaw change after h steps of z (and the state after the last h), fitted on the skills' own outcomes
       steps: null            # control steps recorded per world (env.num_envs worlds) for the data, and per practice round (null: eval.goal.horizon)
       durations: [1, 50]     # each recorded prior skill is held for a uniform random number of steps in [low, high]
-      horizons: [1, 2, 4, 8, 16, 25]  # f predicts the change after each of these many steps; a candidate's cost is its time-averaged predicted distance to the goal
+      horizons: [1, 2, 4, 8, 16, 25]  # f predicts the change after each of these many steps; a candidate is scored on its predicted distance to the goal at these horizons (path_cost)
       candidates: 64         # fresh skills from the unit sphere scored at every re-plan, besides the skill in use
       plan_depth: 2          # 1: score single skills (greedy); 2: score pairs of skills held horizons[-1] steps each, the second from the predicted state
       later_candidates: 32   # plan_depth 2: second skills scored after each first one
