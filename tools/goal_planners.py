@@ -7,7 +7,7 @@
 Fits the learned goal-to-skill map of ``safe-skills eval`` once (its defaults, ``conf/eval.yaml``'s
 ``eval.goal.learned``: prior skills recorded for the goal horizon, one practice round), or loads one this tool saved
 before (``--map``; written next to the checkpoint as ``<name>.goal_map.pt`` when not given and not there yet), then
-follows the same position goals (drawn as the eval draws them, ``--seed``) with each planner of ``--planners``:
+follows the same position goals (or pose goals: ``--kind pose``; drawn as the eval draws them, ``--seed``) with each planner of ``--planners``:
 ``mean`` or ``closest`` (``eval.goal.learned.path_cost``), with ``:X`` the ``settle_within`` of X tolerances.
 Prints one line per planner: the share of goals within the tolerance at the end and at any step, the safety rate,
 and the success by the goal's compass bearing from the box's start. A fit takes 10-12 minutes on one CPU thread at
@@ -62,6 +62,8 @@ def main() -> None:
     parser.add_argument("--horizon", type=int, default=250, help="control steps per goal (the HRL task's T)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--kind", choices=["position", "pose"], default="position",
+                        help="position goals, or pose goals (a position and a yaw, scored together)")
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = parser.parse_args()
     planners = [parse_planner(p) for p in args.planners]
@@ -100,10 +102,11 @@ def main() -> None:
                                      plan_depth=cfg.plan_depth, later_candidates=cfg.later_candidates, path_cost=how,
                                      settle_within=settle)
         g = goal_following(env, skills, goal_cfg, seed=args.seed, horizon=args.horizon,
-                           replan_every=args.replan_every, stochastic=False, kind="position", selector=selector)
+                           replan_every=args.replan_every, stochastic=False, kind=args.kind, selector=selector)
         name = how + (f":{settle:g}" if settle else "")
         results.append({"planner": name, **g})
-        print(f"{name}: within {g['position_tolerance']} m at the end {g['position_success_rate']:.3f}, at some step "
+        pose = f"pose success {g['pose_success_rate']:.3f}, " if args.kind == "pose" else ""
+        print(f"{name}: {pose}within {g['position_tolerance']} m at the end {g['position_success_rate']:.3f}, at some step "
               f"{g['position_reached_at_any_step_rate']:.3f}, final error {g['mean_final_position_error_m']:.3f} m, "
               f"safety {g['safety_rate']:.3f}; by bearing: {bearing_summary(g['position_success_by_goal_bearing'])}",
               flush=True)
