@@ -79,10 +79,8 @@ def main() -> None:
     skills = FrozenSkills(ckpt, args.device)
     map_path = args.map or Path(args.checkpoint).with_suffix(".goal_map.pt")
     if map_path.exists():
-        saved = torch.load(map_path, map_location=args.device, weights_only=True)
-        model = SkillOutcomeModel(int(saved["state_dim"]), int(saved["skill_dim"]), tuple(saved["horizons"]),
-                                  int(saved["num_features"]), tuple(saved["hidden_dims"])).to(args.device)
-        model.load_state_dict(saved["model"])
+        model = SkillOutcomeModel.from_state(torch.load(map_path, map_location=args.device, weights_only=True),
+                                             args.device)
         print(f"map loaded from {map_path}", flush=True)
     else:
         practice = box_practice_goals(goal_cfg, env.num_envs, env.device, seed=args.seed + 7919)
@@ -91,9 +89,7 @@ def main() -> None:
                                                log=lambda line: print(f"map: {line}", flush=True))
         model = selector.model
         print(f"map fitted: held-out R^2 after {cfg.horizons[-1]} steps {report.validation_r2[-1]}", flush=True)
-        torch.save({"model": model.state_dict(), "state_dim": model.state_dim, "skill_dim": skills.skill_dim,
-                    "horizons": list(model.horizons), "num_features": model.num_features,
-                    "hidden_dims": list(cfg.hidden_dims)}, map_path)
+        torch.save(model.to_state(), map_path)
         print(f"map saved to {map_path}", flush=True)
     model.eval()
     results = []

@@ -148,10 +148,7 @@ class GoalMapPrior:
     def state_dict(self) -> dict:
         """The forward model's weights and shape and the selector's settings: what a checkpoint keeps."""
         model, sel = self.selector.model, self.selector
-        return {"model": model.state_dict(), "state_dim": model.state_dim, "skill_dim": sel.skill_dim,
-                "horizons": list(model.horizons), "num_features": model.num_features,
-                "hidden_dims": [layer.out_features for layer in model.net if isinstance(layer, torch.nn.Linear)][:-1],
-                "candidates": sel.num_candidates, "plan_depth": sel.plan_depth,
+        return {**model.to_state(), "skill_dim": sel.skill_dim, "candidates": sel.num_candidates, "plan_depth": sel.plan_depth,
                 "later_candidates": sel.later_candidates, "path_cost": sel.path_cost,
                 "settle_within": sel.settle_within}
 
@@ -159,11 +156,7 @@ class GoalMapPrior:
     def from_state(cls, state: dict, view: TaskGoalView, hold: int, device: torch.device | str,
                    seed: int = 0) -> GoalMapPrior:
         """The prior :meth:`state_dict` describes, on ``device``."""
-        model = SkillOutcomeModel(int(state["state_dim"]), int(state["skill_dim"]), tuple(state["horizons"]),
-                                  int(state["num_features"]), tuple(state["hidden_dims"])).to(device)
-        model.load_state_dict(state["model"])
-        model.eval()
-        model.requires_grad_(False)
+        model = SkillOutcomeModel.from_state(state, device)
         selector = GoalSkillSelector(model, int(state["skill_dim"]), int(state["candidates"]), device, seed=seed,
                                      plan_depth=int(state["plan_depth"]),
                                      later_candidates=int(state["later_candidates"]), path_cost=str(state["path_cost"]),

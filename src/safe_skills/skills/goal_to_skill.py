@@ -212,6 +212,23 @@ class SkillOutcomeModel(nn.Module):
         changes, state_change = self.normalised(state, skill)
         return changes * self.output_std, state + state_change * self.state_change_std
 
+    def to_state(self) -> dict:
+        """Its weights and shape: what :meth:`from_state` rebuilds it from (kept in checkpoints and map files)."""
+        return {"model": self.state_dict(), "state_dim": self.state_dim,
+                "skill_dim": self.input_mean.numel() - self.state_dim, "horizons": list(self.horizons),
+                "num_features": self.num_features,
+                "hidden_dims": [layer.out_features for layer in self.net if isinstance(layer, nn.Linear)][:-1]}
+
+    @classmethod
+    def from_state(cls, state: dict, device: torch.device | str) -> SkillOutcomeModel:
+        """The frozen model :meth:`to_state` describes, on ``device``."""
+        model = cls(int(state["state_dim"]), int(state["skill_dim"]), tuple(state["horizons"]),
+                    int(state["num_features"]), tuple(state["hidden_dims"])).to(device)
+        model.load_state_dict(state["model"])
+        model.eval()
+        model.requires_grad_(False)
+        return model
+
 
 @dataclass
 class FitReport:
@@ -434,30 +451,27 @@ class GoalSkillSelector:
         instead."""
         n, k = candidates.shape[:2]
         predicted, reached_state = self.model(state.unsqueeze(1).expand(-1, k, -1), candidates)
-        cost = self._pair_costs(predicted, reached_state, later, current, goal, scale, angular, stoppable,
-                                self.path_cost)
-        if settling is not None and bool(settling.any()):
-            near = settling.nonzero().squeeze(1)
-            cost[near] = self._pair_costs(predicted[near], reached_state[near], later, current[near], goal[near],
-                                          scale, angular, stoppable, "mean")
-        return cost
-
-    def _pair_costs(self, predicted: torch.Tensor, reached_state: torch.Tensor, later: torch.Tensor | None,
-                    current: torch.Tensor, goal: torch.Tensor, scale: torch.Tensor, angular: torch.Tensor,
-                    stoppable: torch.Tensor, how: str) -> torch.Tensor:
-        """(n, K) the cost, scored by ``how``, of the candidates whose predicted feature changes are ``predicted``
-        (n, K, H, F) and predicted end states ``reached_state`` (n, K, S), each alone or as the first of a pair."""
-        n, k = predicted.shape[:2]
-        cost = path_costs(predicted, current, goal, scale, angular, self.weights, how, stoppable)  # (n, K)
-        if later is None:
+        first = goal_distances(current[:, None, None, :] + predicted, goal[:, None, None, :], scale, angular)  # (n, K, H)
+        pair = None
+        if later is not None:
+            k2 = later.shape[0]
+            second, _ = self.model(reached_state.unsqueeze(2).expand(-1, -1, k2, -1),
+                                   later.view(1, 1, k2, -1).expand(n, k, -1, -1))  # (n, K, K2, H, F)
+            end = current.unsqueeze(1) + predicted[:, :, -1]  # (n, K, F) where the first skill ends
+            pair = goal_distances(end[:, :, None, None, :] + second, goal[:, None, None, None, :], scale, angular)
+        cost = self._reduce(first, pair, self.path_cost, stoppable)
+        if settling is None:
             return cost
-        k2 = later.shape[0]
-        second, _ = self.model(reached_state.unsqueeze(2).expand(-1, -1, k2, -1),
-                               later.view(1, 1, k2, -1).expand(n, k, -1, -1))  # (n, K, K2, H, F)
-        end = current.unsqueeze(1) + predicted[:, :, -1]  # (n, K, F) where the first skill ends
-        points = end[:, :, None, None, :] + second
-        later_cost = reduce_path(goal_distances(points, goal[:, None, None, None, :], scale, angular), self.weights,
-                                 how).min(dim=2).values
+        return torch.where(settling.unsqueeze(1), self._reduce(first, pair, "mean", stoppable), cost)
+
+    def _reduce(self, first: torch.Tensor, pair: torch.Tensor | None, how: str, stoppable: torch.Tensor
+                ) -> torch.Tensor:
+        """(n, K) the cost by ``how`` from the first skills' predicted distances to the goal (n, K, H) and, for pairs,
+        the second skills' (n, K, K2, H): the best second skill per first one."""
+        cost = reduce_path(first, self.weights, how, stoppable)
+        if pair is None:
+            return cost
+        later_cost = reduce_path(pair, self.weights, how).min(dim=2).values
         if how == "closest":  # the pair's closest approach, by either skill
             return torch.minimum(cost, later_cost)
         return 0.5 * (cost + later_cost)
