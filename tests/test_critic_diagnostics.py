@@ -1,0 +1,59 @@
+"""The two safety-critic diagnostics of tools/: the critic trained on a frozen policy, and Q_safe around failures."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from conftest import SKILL_RUN
+
+TOOLS = Path(__file__).resolve().parents[1] / "tools"
+
+
+def run_tool(name: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(TOOLS / name), *args], capture_output=True, text=True, timeout=600,
+                          cwd=cwd)
+
+
+def test_critic_convergence_keeps_the_policy_and_trains_the_critic(skill_checkpoint, tmp_path):
+    run_dir = tmp_path / "frozen"
+    keep = [a for a in SKILL_RUN if not a.startswith("train.max_iterations=")]
+    done = run_tool("critic_convergence.py", *keep, f"resume={skill_checkpoint}", "train.max_iterations=3",
+                    "algo.safety_critic.target_tau=0.5", f"hydra.run.dir={run_dir}", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-3000:]
+    before = torch.load(skill_checkpoint, weights_only=True, map_location="cpu")
+    after = torch.load(run_dir / "checkpoints" / "latest.pt", weights_only=True, map_location="cpu")
+    assert after["iter"] == 3
+    for name, value in before["actor_state_dict"].items():  # the policy (and its normaliser) untouched
+        assert torch.equal(value, after["actor_state_dict"][name]), name
+    moved = max((value.float() - after["safety_critic_state_dict"][name].float()).abs().max().item()
+                for name, value in before["safety_critic_state_dict"].items())
+    assert moved > 0.0  # the critic went on learning
+    assert after["lagrange"]["value"] != before["lagrange"]["value"]
+
+
+@pytest.mark.parametrize("argv, message", [([], "Does the safety critic"),
+                                           (["train.max_iterations=3"], "resume=CKPT is required")])
+def test_critic_convergence_names_what_is_missing(argv, message, tmp_path):
+    done = run_tool("critic_convergence.py", *argv, cwd=tmp_path)
+    assert done.returncode != 0 and message in done.stderr and "Traceback" not in done.stderr, done.stderr
+
+
+def test_failure_states_splits_q_safe_over_the_rollout(skill_checkpoint, tmp_path):
+    done = run_tool("failure_states.py", str(skill_checkpoint), "--worlds", "4", "--episodes", "2", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-3000:]
+    lines = {line.split(":")[0]: line for line in done.stdout.splitlines()}
+    assert "episodes failing" in lines and "T_train = 30, n_train = 10" in done.stdout
+    rate = float(lines["episodes failing"].split()[2])
+    assert 0.0 <= rate <= 1.0
+    overall = float(done.stdout.split("E[Q_safe] over all states ")[1].split()[0])
+    assert 0.0 <= overall <= 1.0
+
+
+def test_failure_states_names_a_missing_checkpoint(tmp_path):
+    done = run_tool("failure_states.py", str(tmp_path / "missing.pt"), cwd=tmp_path)
+    assert done.returncode != 0 and "does not exist" in done.stderr and "Traceback" not in done.stderr, done.stderr
