@@ -40,7 +40,7 @@ goal_map:               # the learned goal-to-skill map as omega's teacher or pr
     candidates: 64
     plan_depth: 2
     later_candidates: 32
-    path_cost: mean       # not eval's closest + settle_within 1: the HRL prior was measured with mean only (docs/hrl.md)
+    path_cost: mean       # not eval's closest + settle_within 1: as a prior that started lower and was level up to 0.39 M env steps (docs/hrl.md)
     settle_within: 0.0
     practice_rounds: 1
     hidden_dims: [256, 256]
