@@ -148,7 +148,7 @@ class GoalMapPrior:
     def state_dict(self) -> dict:
         """The forward model's weights and shape and the selector's settings: what a checkpoint keeps."""
         model, sel = self.selector.model, self.selector
-        return {**model.to_state(), "skill_dim": sel.skill_dim, "candidates": sel.num_candidates, "plan_depth": sel.plan_depth,
+        return {**model.to_state(), "candidates": sel.num_candidates, "plan_depth": sel.plan_depth,
                 "later_candidates": sel.later_candidates, "path_cost": sel.path_cost,
                 "settle_within": sel.settle_within}
 

@@ -358,8 +358,14 @@ def path_costs(predicted: torch.Tensor, current: torch.Tensor, goal: torch.Tenso
     along the path (favours skills that get there soon and stay over ones that pass through it), or ``closest``,
     the least distance at the horizons where ``stoppable`` (H,) bool is True (all when None).
     """
-    reached = current[:, None, None, :] + predicted
-    return reduce_path(goal_distances(reached, goal[:, None, None, :], scale, angular), weights, how, stoppable)
+    return reduce_path(path_distances(predicted, current, goal, scale, angular), weights, how, stoppable)
+
+
+def path_distances(predicted: torch.Tensor, current: torch.Tensor, goal: torch.Tensor, scale: torch.Tensor,
+                   angular: torch.Tensor) -> torch.Tensor:
+    """(N, K, H) the distance to the goal (:func:`goal_distances`) at each horizon of K candidates' predicted paths:
+    ``predicted`` (N, K, H, F) feature changes from ``current`` (N, F), ``goal`` (N, F)."""
+    return goal_distances(current[:, None, None, :] + predicted, goal[:, None, None, :], scale, angular)
 
 
 def reduce_path(distances: torch.Tensor, weights: torch.Tensor, how: str,
@@ -451,7 +457,7 @@ class GoalSkillSelector:
         instead."""
         n, k = candidates.shape[:2]
         predicted, reached_state = self.model(state.unsqueeze(1).expand(-1, k, -1), candidates)
-        first = goal_distances(current[:, None, None, :] + predicted, goal[:, None, None, :], scale, angular)  # (n, K, H)
+        first = path_distances(predicted, current, goal, scale, angular)  # (n, K, H)
         pair = None
         if later is not None:
             k2 = later.shape[0]
