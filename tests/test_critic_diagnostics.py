@@ -57,3 +57,30 @@ def test_failure_states_splits_q_safe_over_the_rollout(skill_checkpoint, tmp_pat
 def test_failure_states_names_a_missing_checkpoint(tmp_path):
     done = run_tool("failure_states.py", str(tmp_path / "missing.pt"), cwd=tmp_path)
     assert done.returncode != 0 and "does not exist" in done.stderr and "Traceback" not in done.stderr, done.stderr
+
+
+def test_concentration_scale_keeps_the_mean_and_shrinks_the_std():
+    import argparse
+    import importlib.util
+
+    from safe_skills.models.distributions import BetaPolicyDistribution
+
+    spec = importlib.util.spec_from_file_location("failure_states", TOOLS / "failure_states.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    raw = torch.randn(64, 2, 3)
+    trained = BetaPolicyDistribution(3, init_std=0.25)
+    trained.update(raw)
+    scaled = BetaPolicyDistribution(3, init_std=0.25)
+    tool.scale_concentrations(scaled, 4.0, argparse.ArgumentParser())
+    scaled.update(raw)
+    assert torch.allclose(scaled.mean, trained.mean, atol=1e-6)
+    ratio = (scaled.std / trained.std).flatten()
+    # var = m (1 - m) / (alpha + beta + 1): the ratio is sqrt((A + 1) / (4 A + 1)), in [1/2, sqrt(3/9)] for A >= 2
+    assert ratio.min() >= 0.5 - 1e-4 and ratio.max() <= 3**0.5 / 3 + 1e-4
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan"])
+def test_failure_states_refuses_a_bad_concentration_scale(value, skill_checkpoint, tmp_path):
+    done = run_tool("failure_states.py", str(skill_checkpoint), "--concentration-scale", value, cwd=tmp_path)
+    assert done.returncode != 0 and "--concentration-scale must be > 0" in done.stderr, done.stderr

@@ -10,7 +10,7 @@ from safe_skills.algorithms.lagrange import LagrangeMultiplier
 from safe_skills.algorithms.safety_actor_term import SafetyActorTerm
 from safe_skills.algorithms.safety_returns import cost_advantages, safety_lambda_returns
 from safe_skills.config_utils import ConfigError, from_mapping
-from safe_skills.algorithms.settings import SASDSettings
+from safe_skills.algorithms.settings import LagrangeSettings, SASDSettings
 from safe_skills.models import SafetyCritic, SkillDiscriminator
 from safe_skills.models.discriminator import LSDDiscriminator
 from safe_skills.skills import SkillSampler
@@ -138,6 +138,22 @@ def test_lambda_rises_falls_and_stays_non_negative():
     for eps in (0.0, 1.0, -0.1, 1.5):
         with pytest.raises(ConfigError, match="algo.epsilon"):
             SASDSettings(epsilon=eps)
+
+
+def test_relative_dual_error_rises_and_falls_at_one_rate():
+    absolute = LagrangeMultiplier(epsilon=0.05, init=2.0, lr=0.5)
+    assert absolute.update(0.95) == pytest.approx(2.45) and absolute.update(0.0) == pytest.approx(2.425)  # 18:1
+    relative = LagrangeMultiplier(epsilon=0.05, init=2.0, lr=0.1, error="relative")
+    assert relative.update(0.95) == pytest.approx(2.1)  # (0.95 - 0.05) / 0.05 = 18, clipped to 1
+    assert relative.update(0.0) == pytest.approx(2.0)   # -1: as fast down as up
+    assert relative.update(0.075) == pytest.approx(2.05)  # +0.5 inside the clip
+    assert relative.update(0.05) == pytest.approx(2.05)   # at epsilon lambda stays
+    pid = LagrangeMultiplier(epsilon=0.01, pid=True, kp=1.0, ki=0.0, error="relative")
+    assert pid.update(0.015) == pytest.approx(0.5)       # kp * (0.015 - 0.01) / 0.01
+    with pytest.raises(ValueError, match="error"):
+        LagrangeMultiplier(epsilon=0.05, error="ratio")
+    with pytest.raises(ConfigError, match="algo.lagrange.error"):
+        LagrangeSettings(error="ratio")
 
 
 def test_lagrangian_gradient_reaches_the_actor_and_lowers_q_safe():

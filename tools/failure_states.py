@@ -1,14 +1,16 @@
 #!/usr/bin/env python3
 """Where the dual's E[Q_safe] comes from: states before a world's first failure, unsafe states, and states after.
 
-    python tools/failure_states.py CHECKPOINT [--worlds 128] [--episodes 3] [--seed 0]
+    python tools/failure_states.py CHECKPOINT [--worlds 128] [--episodes 3] [--seed 0] [--concentration-scale K]
 
 An AMBIDEX episode goes on after an unsafe state, so the rollouts the dual step of Algorithm 1 (line 14) averages
 Q_safe over hold states after a failure too. This tool runs the checkpoint's training composition (T_train steps,
 skills from the prior switched every n_train steps, sampled actions as in training) for ``--episodes`` episodes of
 ``--worlds`` worlds and prints the episode failure rate, the critic's mean Q_safe(s, a) over all states (what the
 dual sees), over the states before each world's first failure, over unsafe states and over states after a failure,
-and the share of the sum that the last ones carry. Measured with it: ``docs/sasd.md``, "The critic lags".
+and the share of the sum that the last ones carry. ``--concentration-scale K`` multiplies a Beta policy's two
+concentrations by K (the same mean, a std about 1/sqrt(K) times the trained one): how much of the failure is the
+policy's noise. Measured with it: ``docs/sasd.md``, "The critic lags".
 """
 
 from __future__ import annotations
@@ -21,6 +23,24 @@ import torch
 from omegaconf import OmegaConf
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+
+def scale_concentrations(distribution, scale: float, parser: argparse.ArgumentParser) -> None:
+    """Make a Beta policy's ``update`` multiply both concentrations by ``scale`` (its mean unchanged)."""
+    from rsl_rl.modules.distribution import BetaDistribution
+    from torch.distributions import Beta
+
+    if not isinstance(distribution, BetaDistribution):
+        parser.error(f"--concentration-scale needs a Beta policy; this one's is {type(distribution).__name__}")
+    trained_update = distribution.update
+
+    def update(mlp_output: torch.Tensor) -> None:
+        trained_update(mlp_output)
+        distribution._alpha = distribution._alpha * scale
+        distribution._beta = distribution._beta * scale
+        distribution._distribution = Beta(distribution._alpha, distribution._beta)
+
+    distribution.update = update
 
 
 def main() -> None:
@@ -37,9 +57,13 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--concentration-scale", type=float, default=1.0,
+                        help="multiply a Beta policy's alpha and beta by this (> 0; 4 halves its std)")
     args = parser.parse_args()
     if args.worlds < 1 or args.episodes < 1:
         parser.error("--worlds and --episodes must be >= 1")
+    if not args.concentration_scale > 0.0:  # also refuses nan
+        parser.error(f"--concentration-scale must be > 0, got {args.concentration_scale}")
     torch.set_num_threads(1)
     try:
         ckpt = read_skill_checkpoint(args.checkpoint)
@@ -52,6 +76,8 @@ def main() -> None:
     env = build_eval_env(ckpt, OmegaConf.create({"env": {"num_envs": args.worlds}, "seed": args.seed}), args.device,
                          t_train * args.episodes)
     skills = FrozenSkills(ckpt, args.device)
+    if args.concentration_scale != 1.0:
+        scale_concentrations(skills.actor.distribution, args.concentration_scale, parser)
     dev = torch.device(env.device)
     torch.manual_seed(args.seed)
     q_rows, unsafe_rows, after_rows, failed_episodes = [], [], [], []
@@ -77,8 +103,9 @@ def main() -> None:
     def mean_over(mask: torch.Tensor) -> str:
         return f"{q[mask].mean().item():.4f}" if mask.any() else "-"
 
+    noise = "" if args.concentration_scale == 1.0 else f", concentrations x {args.concentration_scale:g}"
     print(f"{ckpt.label}: {args.episodes} episodes x {env.num_envs} worlds, T_train = {t_train}, n_train = {n_train}, "
-          f"sampled actions")
+          f"sampled actions{noise}")
     print(f"episodes failing: {sum(failed_episodes) / len(failed_episodes):.3f} "
           f"({', '.join(f'{f:.3f}' for f in failed_episodes)})")
     print(f"E[Q_safe] over all states {q.mean().item():.4f} | before the first failure {mean_over(~after)} | "

@@ -50,3 +50,5 @@ lagrange:
   kp: 0.5
   ki: 0.05
   kd: 0.0
+  error: absolute       # what the dual step (or PID) acts on: absolute, E[Q_safe] - epsilon, or relative,
+                        # clip((E[Q_safe] - epsilon) / epsilon, -1, 1), which rises and falls at one rate (docs/sasd.md)

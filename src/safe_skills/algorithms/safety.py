@@ -37,7 +37,8 @@ class SafetyAddOn:
         self.critic = SafetyCritic(state_dim, action_dim, sc.hidden_dims).to(device)
         self.optimizer = torch.optim.Adam(self.critic.net.parameters(), lr=sc.learning_rate)
         self.multiplier = LagrangeMultiplier(settings.epsilon, init=lag.init, lr=lag.lr, enabled=self.enabled,
-                                             pid=lag.pid, kp=lag.kp, ki=lag.ki, kd=lag.kd, max_value=lag.max_value)
+                                             pid=lag.pid, kp=lag.kp, ki=lag.ki, kd=lag.kd, max_value=lag.max_value,
+                                             error=lag.error)
         # PPO's auxiliary-loss slot: Eq. 10's critic term (actor_term q/logit) and a Gaussian's bound loss
         self.actor_term = SafetyActorTerm(self.critic, self.enabled and sc.actor_term in CRITIC_ACTOR_TERMS,
                                           sc.actor_term, bound_coef=settings.action_bound_coef)

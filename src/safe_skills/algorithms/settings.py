@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from safe_skills.algorithms.lagrange import DUAL_ERRORS
 from safe_skills.config_utils import from_mapping, require
 
 ACTOR_TERMS = ("advantage", "q", "logit")
@@ -104,6 +105,9 @@ class LagrangeSettings:
     kp: float = 0.5
     ki: float = 0.05
     kd: float = 0.0
+    error: str = "absolute"
+    """The error the dual step (or PID) acts on: ``absolute``, E[Q_safe] - epsilon (Algorithm 1, line 14), or
+    ``relative``, clip((E[Q_safe] - epsilon) / epsilon, -1, 1), which rises and falls at the same rate."""
 
     def __post_init__(self) -> None:
         require(self.init >= 0.0, "algo.lagrange.init", self.init, "a value >= 0")
@@ -111,6 +115,7 @@ class LagrangeSettings:
         require(self.max_value > 0.0, "algo.lagrange.max_value", self.max_value, "a value > 0")
         require(self.constraint_on in CONSTRAINT_ON, "algo.lagrange.constraint_on", self.constraint_on,
                 f"one of {', '.join(CONSTRAINT_ON)}")
+        require(self.error in DUAL_ERRORS, "algo.lagrange.error", self.error, f"one of {', '.join(DUAL_ERRORS)}")
         for name in ("kp", "ki", "kd"):
             require(getattr(self, name) >= 0.0, f"algo.lagrange.{name}", getattr(self, name), "a gain >= 0")
 
