@@ -33,7 +33,8 @@ class LagrangeMultiplier:
         error: str = "absolute",
     ) -> None:
         """The values are checked once, by :class:`~safe_skills.algorithms.settings.LagrangeSettings` and
-        :class:`~safe_skills.algorithms.settings.SASDSettings`."""
+        :class:`~safe_skills.algorithms.settings.SASDSettings`; ``error`` is checked here too, since an unknown one
+        would otherwise act as ``absolute`` without a word."""
         self.epsilon = float(epsilon)
         self.lr = float(lr)
         self.enabled = bool(enabled)
