@@ -68,3 +68,25 @@ def test_join_reads_the_former_per_run_checksum_and_names_missing_parts(tmp_path
     missing = _join(tmp_path / "empty", "run", tmp_path / "x.pt")
     assert missing.returncode == 2
     assert "no parts" in missing.stderr
+
+
+def test_fig7_collect_sends_the_smallest_checkpoints_that_fit_and_names_the_rest(tmp_path):
+    """tools/gpu_fig7.sh's collect: the runs' checkpoints go back smallest first up to FIG7_CKPT_MB, split into
+    15 MB parts, and a checkpoint over the cap is left out by name (a part the device drops spoils the archive)."""
+    work, out = tmp_path / "work", tmp_path / "out"
+    sizes = {"hrl_a": 3, "hrl_b": 4, "saferl_c": 20, "saferl_d": 21}  # MB
+    for name, mb in sizes.items():
+        ck = work / "runs" / name / "checkpoints" / "latest.pt"
+        ck.parent.mkdir(parents=True)
+        ck.write_bytes(bytes([len(name)]) * (mb * 1024 * 1024))
+    tool = TOOL.parent / "gpu_fig7.sh"
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "FIG7_WORK": str(work), "FIG7_CKPT_MB": "30"}
+    done = subprocess.run(["bash", str(tool), "more", str(out), "20"], capture_output=True, text=True, env=env)
+    assert done.returncode == 0, done.stderr
+    assert "checkpoints not sent (over FIG7_CKPT_MB=30): saferl_d.pt" in done.stdout
+    parts = sorted(out.glob("hrl_ckpts.tgz*"))
+    assert parts and all(p.stat().st_size <= 15 * 1024 * 1024 for p in parts)
+    archive = tmp_path / "joined.tgz"
+    archive.write_bytes(b"".join(p.read_bytes() for p in parts))
+    listed = subprocess.run(["tar", "tzf", str(archive)], capture_output=True, text=True, check=True).stdout.split()
+    assert sorted(listed) == ["hrl_a.pt", "hrl_b.pt", "saferl_c.pt"]

@@ -288,6 +288,33 @@ def test_two_iteration_hrl_run_of_each_task(skill_checkpoint, tmp_path, task):
     assert ckpt["fingerprint"]["task"] == task and ckpt["iter"] == 2
 
 
+def test_hrl_failures_tool_accounts_for_every_failing_episode(skill_checkpoint, tmp_path):
+    """tools/hrl_failures.py on a short HRL run: every failing episode has a first step within the horizon and at
+    least one constraint bit, and the counts add up to the safety rate it reports."""
+    import json
+    import subprocess
+    import sys
+
+    out = tmp_path / "run"
+    proc = run_cli("hrl", "task=orientation", f"skills={skill_checkpoint}", *SHORT, "train.max_iterations=1",
+                   f"hydra.run.dir={out}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    root = Path(__file__).resolve().parents[1]
+    report = tmp_path / "failures.json"
+    done = subprocess.run([sys.executable, str(root / "tools" / "hrl_failures.py"), str(out / "checkpoints" / "latest.pt"),
+                           "--num-envs", "8", "--out", str(report)], capture_output=True, text=True, cwd=root)
+    assert done.returncode == 0, done.stderr[-3000:]
+    result = json.loads(report.read_text())
+    assert result["num_episodes"] == 8 and result["horizon"] == 30 and result["t_train"] >= 1
+    steps = result["first_failure_steps"]
+    assert len(steps) == round((1.0 - result["safety_rate"]) * 8)
+    assert all(1 <= s <= 30 for s in steps) and sum(result["first_failure"].values()) == len(steps)
+    assert sum(result["constraints_at_first_failure"].values()) >= len(steps)
+    done = subprocess.run([sys.executable, str(root / "tools" / "hrl_failures.py"), str(out / "checkpoints" / "latest.pt"),
+                           "--act", "prior"], capture_output=True, text=True, cwd=root)
+    assert done.returncode != 0 and "--act prior needs a residual policy" in done.stderr
+
+
 def test_saferl_two_iterations_and_resume(tmp_path):
     out = tmp_path / "run"
     common = ["hrl", "task=position", "algo=saferl", *SHORT, "algo.num_steps_per_env=16"]

@@ -349,6 +349,34 @@ def test_beta_policy_starts_at_mean_zero_with_the_chosen_std_and_stays_bounded()
             "class_name": "safe_skills.models.distributions:BetaPolicyDistribution", "init_std": 1.5})
 
 
+def test_noise_schedule_raises_the_concentrations_linearly_and_keeps_the_mean():
+    """policy.noise_schedule: k(i) = 1 + (final - 1) min(i / iterations, 1) times both Beta concentrations; the mean
+    action is unchanged and the std falls by about sqrt(k) (exactly so for a Beta whose concentrations are large)."""
+    from rsl_rl.models import MLPModel
+
+    obs = TensorDict({"policy": torch.randn(8192, 6)}, batch_size=[8192])
+    cfg = {"class_name": "safe_skills.models.distributions:BetaPolicyDistribution", "init_std": 0.25,
+           "final_scale": 4.0, "schedule_iterations": 10}
+    actor = MLPModel(obs, {"actor": ["policy"]}, "actor", 2, hidden_dims=[32], activation="elu", distribution_cfg=cfg)
+    dist = actor.distribution
+    assert [dist.set_progress(i) for i in (0, 5, 10, 50)] == [1.0, 2.5, 4.0, 4.0]
+    torch.manual_seed(0)
+    stds, means = [], []
+    for i in (0, 10):
+        dist.set_progress(i)
+        samples = actor(obs, stochastic_output=True)
+        stds.append(samples.std(0))
+        means.append(samples.mean(0))
+        assert float(dist.std.detach().mean()) == pytest.approx(float(samples.std(0).mean()), rel=0.05)
+    assert torch.allclose(means[0], means[1], atol=0.01)
+    ratio = (stds[1] / stds[0]).tolist()
+    assert all(1 / 2.0 - 0.03 < r < 1 / 2.0 + 0.06 for r in ratio), ratio  # c = 7.5 -> 30: std 0.25 -> 0.127
+    for bad, key in (({"final_scale": 0.0}, "final_scale"), ({"final_scale": float("nan")}, "final_scale"),
+                     ({"schedule_iterations": 0}, "noise_schedule.iterations")):
+        with pytest.raises(ValueError, match=key):
+            MLPModel(obs, {"actor": ["policy"]}, "actor", 2, hidden_dims=[8], distribution_cfg={**cfg, **bad})
+
+
 @pytest.mark.parametrize("constraint_on", ["sampled", "mean"])
 def test_dual_step_reads_the_chosen_actions_and_entropy_bonus_follows_lambda(tmp_path, constraint_on):
     """lagrange.constraint_on picks the actions E[Q_safe] is taken over; normalize_entropy divides PPO's entropy

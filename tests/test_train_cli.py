@@ -85,3 +85,33 @@ def test_sd_baseline_keeps_lambda_at_zero(tmp_path):
     assert "SD (no safety term)" in proc.stdout
     ckpt = torch.load(tmp_path / "sd" / "checkpoints" / "latest.pt", weights_only=True)
     assert ckpt["lagrange"]["value"] == 0.0 and ckpt["fingerprint"]["safety_enabled"] is False
+
+
+def test_noise_schedule_runs_resumes_and_reaches_the_frozen_skills(tmp_path):
+    """policy.noise_schedule on the testbed: the policy's std falls as k rises over the iterations, a resume goes on
+    with the k of its iteration, and the skills' frozen policy samples with the k the training ended with."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
+
+    base = ["train", "env=pointmass", "+experiment=sasd_eps005", "env.num_envs=32", "device=cpu",
+            "policy.noise_schedule.final_scale=9", "policy.noise_schedule.iterations=2"]
+    run_dir = tmp_path / "run"
+    proc = run_cli(*base, "train.max_iterations=2", f"hydra.run.dir={run_dir}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    proc = run_cli(*base, "train.max_iterations=3", f"resume={run_dir / 'checkpoints' / 'latest.pt'}",
+                   f"hydra.run.dir={tmp_path / 'resumed'}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    stds = []
+    for folder in (run_dir, tmp_path / "resumed"):
+        events = EventAccumulator(str(folder))
+        events.Reload()
+        stds += [e.value for e in events.Scalars("Policy/mean_std")]
+    assert len(stds) == 3 and stds[1] < 0.75 * stds[0] and stds[2] < 0.75 * stds[0], stds  # k = 1, 5, 9
+    skills = FrozenSkills(read_skill_checkpoint(tmp_path / "resumed" / "checkpoints" / "latest.pt"), "cpu")
+    assert skills.actor.distribution.concentration_scale == 9.0
+    for bad in ("policy.noise_schedule.final_scale=0", "policy.noise_schedule.iterations=0"):
+        proc = run_cli(*base, bad, f"hydra.run.dir={tmp_path / 'bad'}", cwd=tmp_path)
+        assert proc.returncode == 2 and bad.split("=")[0] in proc.stderr, proc.stderr[-2000:]
+    proc = run_cli(*base, "policy.distribution=gaussian", f"hydra.run.dir={tmp_path / 'bad'}", cwd=tmp_path)
+    assert proc.returncode == 2 and "policy.noise_schedule.final_scale" in proc.stderr

@@ -25,7 +25,9 @@
 # What comes back (at most 8 files, 16 MiB each): session.log, logs.tgz (nvidia-smi, versions, every log, the
 # eval), runs.tgz (TensorBoard events and configs of every run), skills.tgz (the slim skill checkpoints and
 # their runs' events), hrl_ckpts.tgz (each downstream run's latest.pt, optimiser states included, so that a
-# later session resumes exactly; split into .aa/.ab when over 15 MB), warp_cache.tgz (once, if under 15 MB).
+# later session resumes exactly; split into .aa/.ab when over 15 MB; the smallest first, up to FIG7_CKPT_MB = 44 MB
+# in all, since the device sends back about 64 MB a call and a lost part spoils the archive: SafeRL's checkpoints,
+# 25 MB each with its safety critic, are the first left out), warp_cache.tgz (once, if under 15 MB).
 # A skill run's full checkpoint (28 MB with its optimiser states) does not fit beside them: `skills` resumes one
 # from RESUME_DIR/skill_<name>.pt, but bringing it back is left to a call of its own.
 set -uo pipefail
@@ -60,12 +62,19 @@ collect() {
   (cd "$runs" && ls -d */checkpoints/latest.pt 2>/dev/null | while read -r ck; do
      name=${ck%%/*}; mkdir -p "$work/ckpts"; cp -L "$ck" "$work/ckpts/$name.pt"; done)
   rm -f "$out"/hrl_ckpts.tgz*
-  if [ -d "$work/ckpts" ]; then
-    tar czf "$work/hrl_ckpts.tgz" -C "$work/ckpts" .
-    if [ "$(stat -c %s "$work/hrl_ckpts.tgz")" -gt $(( 15 * 1024 * 1024 )) ]; then
-      split -b 15M "$work/hrl_ckpts.tgz" "$out/hrl_ckpts.tgz."
-    else
-      cp "$work/hrl_ckpts.tgz" "$out/"
+  if [ -d "$work/ckpts" ]; then  # the smallest first, as many as fit FIG7_CKPT_MB: a part that does not come back
+    local cap=$(( ${FIG7_CKPT_MB:-44} * 1024 * 1024 )) total=0 size kept=() left_out=()  # makes the rest useless
+    while read -r size name; do
+      if [ $(( total + size )) -le "$cap" ]; then kept+=("$name"); total=$(( total + size )); else left_out+=("$name"); fi
+    done < <(cd "$work/ckpts" && stat -c '%s %n' -- *.pt | sort -n)
+    [ ${#left_out[@]} -gt 0 ] && log "checkpoints not sent (over FIG7_CKPT_MB=${FIG7_CKPT_MB:-44}): ${left_out[*]}"
+    if [ ${#kept[@]} -gt 0 ]; then
+      tar czf "$work/hrl_ckpts.tgz" -C "$work/ckpts" "${kept[@]}"
+      if [ "$(stat -c %s "$work/hrl_ckpts.tgz")" -gt $(( 15 * 1024 * 1024 )) ]; then
+        split -b 15M "$work/hrl_ckpts.tgz" "$out/hrl_ckpts.tgz."
+      else
+        cp "$work/hrl_ckpts.tgz" "$out/"
+      fi
     fi
   fi
   send_warp_cache

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import os
 import time
 from pathlib import Path
@@ -45,10 +47,21 @@ def build_train_cfg(cfg: DictConfig) -> dict:
             train.save_interval, "an integer >= 1")
     distribution = cfg.policy.get("distribution", "beta")
     require(distribution in ("beta", "gaussian"), "policy.distribution", distribution, "beta or gaussian")
+    schedule = cfg.policy.get("noise_schedule") or {}
+    final_scale, schedule_iterations = schedule.get("final_scale", 1.0), schedule.get("iterations", 1)
+    require(isinstance(final_scale, (int, float)) and not isinstance(final_scale, bool) and math.isfinite(final_scale)
+            and final_scale > 0, "policy.noise_schedule.final_scale", final_scale,
+            "a finite number > 0 (1: no schedule; 4: about half the policy's std at the end)")
+    require(isinstance(schedule_iterations, int) and not isinstance(schedule_iterations, bool)
+            and schedule_iterations >= 1, "policy.noise_schedule.iterations", schedule_iterations, "an integer >= 1")
     if distribution == "beta":  # bounded to the env's [-1, 1] by construction (rsl-rl-lib's BetaDistribution)
         distribution_cfg = {"class_name": "safe_skills.models.distributions:BetaPolicyDistribution",
                             "init_std": float(cfg.policy.init_std)}
+        if float(final_scale) != 1.0:  # older runs' model configs stay as they were
+            distribution_cfg.update(final_scale=float(final_scale), schedule_iterations=int(schedule_iterations))
     else:
+        require(float(final_scale) == 1.0, "policy.noise_schedule.final_scale", final_scale,
+                "1 with policy.distribution=gaussian (the schedule scales a Beta's concentrations)")
         distribution_cfg = {"class_name": "GaussianDistribution", "init_std": float(cfg.policy.init_std),
                             "std_type": "scalar"}
     return {

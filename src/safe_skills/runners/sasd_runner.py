@@ -143,6 +143,7 @@ class SASDRunner(OnPolicyRunner):
         more = (self._total_iterations - self.completed_iterations if self._total_iterations is not None
                 else 10**12)  # a time budget alone: rsl-rl-lib's loop runs until it is left
         self._learning = True
+        self._set_policy_noise()
         try:
             with STOP.deferred():
                 super().learn(more, init_at_random_ep_len=init_at_random_ep_len)
@@ -159,6 +160,13 @@ class SASDRunner(OnPolicyRunner):
         finally:
             self._learning = False
             self.progress.close()
+
+    def _set_policy_noise(self) -> None:
+        """The Beta policy's noise schedule (``policy.noise_schedule``) at the coming iteration: a function of the
+        completed iterations alone, so a resume goes on with the same noise."""
+        set_progress = getattr(getattr(self.alg.actor, "distribution", None), "set_progress", None)
+        if set_progress is not None:
+            set_progress(self.completed_iterations)
 
     def _last_good_checkpoint(self) -> str:
         """Where the last good state is, for the message of a diverged run."""
@@ -216,6 +224,7 @@ class SASDRunner(OnPolicyRunner):
         """Count the iteration, log SASD's scalars, update the progress line, save on schedule; then stop when a
         signal came (:class:`RunStopped`) or a budget ran out (:class:`BudgetReached`)."""
         self.completed_iterations = log["it"] + 1
+        self._set_policy_noise()
         self.iteration_times.append((log["collect_time"], log["learn_time"]))
         steps = self.env_steps_per_iteration
         self.env_steps_this_run += steps

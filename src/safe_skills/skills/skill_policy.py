@@ -93,6 +93,9 @@ class FrozenSkills(nn.Module):
         example = TensorDict({"policy": torch.zeros(1, self.state_dim + self.skill_dim)}, batch_size=[1])
         self.actor = MLPModel(example, {"actor": ["policy"]}, "actor", self.num_actions, **actor_cfg)
         self.actor.load_state_dict(ckpt.payload["actor_state_dict"])
+        set_progress = getattr(self.actor.distribution, "set_progress", None)
+        if set_progress is not None:  # sampled actions with the noise the training ended with (policy.noise_schedule)
+            set_progress(int(ckpt.payload.get("iter", 0)))
         self.discriminator = build_discriminator(  # the factory SASD's skill-discovery add-on builds with
             fp["discriminator_objective"], int(fp["discovery_dim"]), self.skill_dim, fp["discriminator_hidden_dims"]
         )

@@ -1,0 +1,150 @@
+#!/usr/bin/env python3
+"""Where and why the episodes of a trained `safe-skills hrl` policy fail: the control step of each episode's first
+violation, the constraint, and the joint that was at its limit.
+
+    python tools/hrl_failures.py CHECKPOINT [--num-envs 256] [--device cpu] [--act mean|sample|prior] [--out F.json]
+
+CHECKPOINT is a `safe-skills hrl` checkpoint on frozen skills (its run config names the skills; run from the
+project root when that path is relative). One episode per world (T = the task's horizon) with the high-level
+policy's mean action (``mean``), a sample of it (``sample``), or, for a residual policy on the learned map, the
+map's proposals alone (``prior``: omega's correction set to 0). Prints, and writes as JSON: the safety and success
+rates; how many episodes first fail before T_train (the skills' training horizon, ``env.episode_length`` of their
+run), between T_train and 2 T_train, and after; the constraints violated at the first failing step; for joint
+position failures, which joints were beyond the safety threshold; and the box's yaw turned (from its start) at the
+failing step, against that of the safe episodes at their end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import tempfile
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "src"))
+
+
+class StepRecorder:
+    """Stands in for the base env under the hierarchical env: forwards everything, and keeps per world the
+    first control step at which ``extras['unsafe']`` was set, with its constraint mask and the joint positions."""
+
+    def __init__(self, env) -> None:
+        self._env = env
+        n, dev = env.num_envs, env.device
+        self.steps = 0
+        self.first_step = torch.full((n,), -1, dtype=torch.long, device=dev)
+        self.first_mask = torch.zeros(n, dtype=torch.long, device=dev)
+        self.first_q = torch.zeros(n, env.num_actions, device=dev)
+        self.first_yaw = torch.zeros(n, device=dev)
+        self.start_yaw: torch.Tensor | None = None
+        self.yaw = torch.zeros(n, device=dev)
+
+    def __getattr__(self, name):
+        return getattr(self._env, name)
+
+    def step(self, actions):
+        obs, rewards, dones, extras = self._env.step(actions)
+        self.steps += 1
+        nxt = extras["next_state"]
+        yaw = torch.atan2(nxt[:, 6], nxt[:, 3])  # rotation matrix, row major: R10, R00
+        if self.start_yaw is None:
+            self.start_yaw = yaw.clone()
+        turned = torch.remainder(yaw - self.start_yaw + math.pi, 2 * math.pi) - math.pi
+        self.yaw = turned
+        new = (extras["unsafe"] > 0) & (self.first_step < 0)
+        self.first_step[new] = self.steps
+        self.first_mask[new] = extras["constraint_mask"].long()[new]
+        self.first_q[new] = nxt[new, 18:18 + self._env.num_actions]
+        self.first_yaw[new] = turned[new]
+        return obs, rewards, dones, extras
+
+
+def main() -> None:
+    """Parse the arguments, roll the policy out once per world, print and write the breakdown."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("checkpoint")
+    parser.add_argument("--num-envs", type=int, default=256)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--act", choices=("mean", "sample", "prior"), default="mean")
+    parser.add_argument("--seed", type=int, default=1234)
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+
+    from omegaconf import OmegaConf, open_dict
+
+    from safe_skills.commands import hrl
+    from safe_skills.envs.safety.registry import CONSTRAINTS
+    from safe_skills.runners.checkpoints import load_checkpoint
+    from safe_skills.skills.skill_policy import read_skill_checkpoint
+
+    ckpt = load_checkpoint(args.checkpoint, map_location="cpu")
+    cfg = OmegaConf.create(ckpt["run_config"])
+    with open_dict(cfg):
+        cfg.env.num_envs, cfg.device, cfg.seed = args.num_envs, args.device, args.seed
+        cfg.resume = args.checkpoint
+        cfg.log.summary_every = None
+    if OmegaConf.select(cfg, "env.name") != "ambidex_box":
+        raise SystemExit(f"{args.checkpoint} is a run on env {OmegaConf.select(cfg, 'env.name')!r}: this tool reads "
+                         f"AMBIDEX's joint positions and box rotation (env ambidex_box)")
+    if cfg.algo.get("name") != "hrl":
+        raise SystemExit(f"{args.checkpoint} is not a checkpoint of `safe-skills hrl` on skills (algo {cfg.algo.name})")
+    t_train = int(read_skill_checkpoint(cfg.skills).run_config["env"]["episode_length"])
+    run_dir = Path(tempfile.mkdtemp(prefix="hrl_failures_"))
+    runner, env, _ = hrl.build(cfg, run_dir)
+    runner.load(args.checkpoint)
+    residual = (cfg.algo.get("goal_map") or {}).get("use", "none") == "residual"
+    if residual:
+        hrl.use_goal_map(cfg, runner, env, run_dir)
+    elif args.act == "prior":
+        raise SystemExit("--act prior needs a residual policy (algo.goal_map.use=residual)")
+    recorder = StepRecorder(env.env)
+    env.env = recorder
+    actor = runner.alg.actor
+    actor.eval()
+    obs = env.get_observations()
+    env.outcomes.clear()
+    high_steps = env.max_episode_length
+    with torch.inference_mode():
+        for _ in range(high_steps):
+            if args.act == "prior":
+                action = torch.zeros(env.num_envs, env.num_actions, device=env.device)
+            else:
+                action = actor(obs, stochastic_output=args.act == "sample")
+            obs, _, _, _ = env.step(action)
+    n = env.num_envs
+    failed = recorder.first_step >= 0
+    log = env.outcomes.log()
+    names = list(CONSTRAINTS)
+    by_constraint = {name: int(((recorder.first_mask[failed] >> bit) & 1).sum()) for bit, name in enumerate(names)}
+    spec = getattr(recorder, "spec", None)
+    joints = list(spec.joint_names) if spec is not None else [f"joint {i}" for i in range(recorder.num_actions)]
+    threshold = float(OmegaConf.select(cfg, "safety.joint_position.fraction", default=0.95))
+    over = recorder.first_q[failed].abs() >= threshold - 1e-3
+    by_joint = {joints[j]: int(over[:, j].sum()) for j in range(len(joints)) if int(over[:, j].sum())}
+    steps = recorder.first_step[failed]
+    result = {
+        "checkpoint": args.checkpoint, "act": args.act, "num_episodes": n, "horizon": recorder.steps,
+        "t_train": t_train, "steps_per_skill": env.steps_per_skill,
+        "safety_rate": 1.0 - float(failed.float().mean()),
+        "success_rate": float(log["Task/success_rate"]),
+        "first_failure": {"before_t_train": int((steps <= t_train).sum()),
+                          "t_train_to_2t_train": int(((steps > t_train) & (steps <= 2 * t_train)).sum()),
+                          "after_2t_train": int((steps > 2 * t_train).sum())},
+        "first_failure_steps": sorted(int(s) for s in steps),
+        "constraints_at_first_failure": by_constraint,
+        "joints_past_threshold_at_first_failure": by_joint,
+        "abs_yaw_turned_at_failure_rad": float(recorder.first_yaw[failed].abs().mean()) if failed.any() else None,
+        "abs_yaw_turned_safe_end_rad": float(recorder.yaw[~failed].abs().mean()) if (~failed).any() else None,
+    }
+    print(json.dumps(result, indent=1))
+    if args.out:
+        Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
