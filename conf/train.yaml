@@ -37,9 +37,9 @@ policy:               # pi(a|s,z): 4 x 256 (paper IV-D)
   activation: elu
   distribution: beta  # beta: bounded to [-1, 1] by construction; gaussian: N(mu, sigma), clamped by the env
   init_std: 0.25      # the initial policy's action std (state-independent, mean 0 = the home pose)
-  noise_schedule:     # Beta only: both concentrations x k, k rising linearly from 1 to final_scale over `iterations`
-    final_scale: 1.0  # training iterations, then held (the mean kept, the std / ~sqrt(k)); 1: off (issue 20)
-    iterations: 300
+  noise_schedule:     # Beta only: both concentrations x k, k rising linearly from 1 to final_scale, then held
+    final_scale: 1.0  # >= 1; 1: off; 4: about half the std at the end, the mean kept (issue 20, docs/sasd.md)
+    iterations: 300   # training iterations over which k rises
 value:                # value function: 4 x 512
   hidden_dims: [512, 512, 512, 512]
   activation: elu

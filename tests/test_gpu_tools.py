@@ -11,6 +11,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 TOOL = Path(__file__).resolve().parents[1] / "tools" / "gpu_long_run.sh"
@@ -70,23 +71,41 @@ def test_join_reads_the_former_per_run_checksum_and_names_missing_parts(tmp_path
     assert "no parts" in missing.stderr
 
 
-def test_fig7_collect_sends_the_smallest_checkpoints_that_fit_and_names_the_rest(tmp_path):
-    """tools/gpu_fig7.sh's collect: the runs' checkpoints go back smallest first up to FIG7_CKPT_MB, split into
-    15 MB parts, and a checkpoint over the cap is left out by name (a part the device drops spoils the archive)."""
+def _fig7_collect(tmp_path: Path, sizes: dict[str, int], env_extra: dict[str, str], events_mb: int = 0):
+    """Run tools/gpu_fig7.sh's collect (phase `more`, nothing running) on fake runs; returns (stdout, archived names)."""
     work, out = tmp_path / "work", tmp_path / "out"
-    sizes = {"hrl_a": 3, "hrl_b": 4, "saferl_c": 20, "saferl_d": 21}  # MB
     for name, mb in sizes.items():
         ck = work / "runs" / name / "checkpoints" / "latest.pt"
         ck.parent.mkdir(parents=True)
         ck.write_bytes(bytes([len(name)]) * (mb * 1024 * 1024))
-    tool = TOOL.parent / "gpu_fig7.sh"
-    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "FIG7_WORK": str(work), "FIG7_CKPT_MB": "30"}
-    done = subprocess.run(["bash", str(tool), "more", str(out), "20"], capture_output=True, text=True, env=env)
+    if events_mb:  # incompressible, so runs.tgz takes that much of the call's transfer
+        (work / "runs" / next(iter(sizes)) / "events.bin").write_bytes(np.random.default_rng(0).bytes(events_mb << 20))
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "FIG7_WORK": str(work), **env_extra}
+    done = subprocess.run(["bash", str(TOOL.parent / "gpu_fig7.sh"), "more", str(out), "20"], capture_output=True,
+                          text=True, env=env)
     assert done.returncode == 0, done.stderr
-    assert "checkpoints not sent (over FIG7_CKPT_MB=30): saferl_d.pt" in done.stdout
     parts = sorted(out.glob("hrl_ckpts.tgz*"))
     assert parts and all(p.stat().st_size <= 15 * 1024 * 1024 for p in parts)
+    assert len(list(out.iterdir())) <= 8  # the device sends back at most 8 files a call
     archive = tmp_path / "joined.tgz"
     archive.write_bytes(b"".join(p.read_bytes() for p in parts))
     listed = subprocess.run(["tar", "tzf", str(archive)], capture_output=True, text=True, check=True).stdout.split()
-    assert sorted(listed) == ["hrl_a.pt", "hrl_b.pt", "saferl_c.pt"]
+    return done.stdout, sorted(listed)
+
+
+def test_fig7_collect_sends_the_smallest_checkpoints_that_fit_and_names_the_rest(tmp_path):
+    """The runs' checkpoints go back smallest first up to FIG7_CKPT_MB, split into 15 MB parts; one over the cap is
+    left out by name (a part the device drops spoils the archive)."""
+    sizes = {"hrl_a": 3, "hrl_b": 4, "saferl_c": 20, "saferl_d": 21}  # MB
+    stdout, listed = _fig7_collect(tmp_path, sizes, {"FIG7_CKPT_MB": "30"})
+    assert "checkpoints not sent (over 30 MiB" in stdout and stdout.rstrip().count("saferl_d.pt") == 1
+    assert listed == ["hrl_a.pt", "hrl_b.pt", "saferl_c.pt"]
+
+
+def test_fig7_collect_leaves_room_for_the_other_files_of_the_call(tmp_path):
+    """With 20 MB of run events in runs.tgz, 43 MB of checkpoints no longer fit the default 44 MB: the cap is what
+    the call's other files leave of 60 MB."""
+    stdout, listed = _fig7_collect(tmp_path, {"hrl_a": 3, "hrl_b": 4, "saferl_c": 20, "saferl_d": 16}, {},
+                                   events_mb=20)
+    assert "checkpoints not sent" in stdout and "saferl_c.pt" in stdout
+    assert listed == ["hrl_a.pt", "hrl_b.pt", "saferl_d.pt"]

@@ -371,7 +371,7 @@ def test_noise_schedule_raises_the_concentrations_linearly_and_keeps_the_mean():
     assert torch.allclose(means[0], means[1], atol=0.01)
     ratio = (stds[1] / stds[0]).tolist()
     assert all(1 / 2.0 - 0.03 < r < 1 / 2.0 + 0.06 for r in ratio), ratio  # c = 7.5 -> 30: std 0.25 -> 0.127
-    for bad, key in (({"final_scale": 0.0}, "final_scale"), ({"final_scale": float("nan")}, "final_scale"),
+    for bad, key in (({"final_scale": 0.5}, "final_scale"), ({"final_scale": float("nan")}, "final_scale"),
                      ({"schedule_iterations": 0}, "noise_schedule.iterations")):
         with pytest.raises(ValueError, match=key):
             MLPModel(obs, {"actor": ["policy"]}, "actor", 2, hidden_dims=[8], distribution_cfg={**cfg, **bad})

@@ -109,8 +109,8 @@ def test_noise_schedule_runs_resumes_and_reaches_the_frozen_skills(tmp_path):
         stds += [e.value for e in events.Scalars("Policy/mean_std")]
     assert len(stds) == 3 and stds[1] < 0.75 * stds[0] and stds[2] < 0.75 * stds[0], stds  # k = 1, 5, 9
     skills = FrozenSkills(read_skill_checkpoint(tmp_path / "resumed" / "checkpoints" / "latest.pt"), "cpu")
-    assert skills.actor.distribution.concentration_scale == 9.0
-    for bad in ("policy.noise_schedule.final_scale=0", "policy.noise_schedule.iterations=0"):
+    assert skills.actor.distribution.concentration_scale == 9.0  # the k of iteration 3 (index 2), held since 2
+    for bad in ("policy.noise_schedule.final_scale=0.5", "policy.noise_schedule.iterations=0"):
         proc = run_cli(*base, bad, f"hydra.run.dir={tmp_path / 'bad'}", cwd=tmp_path)
         assert proc.returncode == 2 and bad.split("=")[0] in proc.stderr, proc.stderr[-2000:]
     proc = run_cli(*base, "policy.distribution=gaussian", f"hydra.run.dir={tmp_path / 'bad'}", cwd=tmp_path)

@@ -26,8 +26,9 @@
 # eval), runs.tgz (TensorBoard events and configs of every run), skills.tgz (the slim skill checkpoints and
 # their runs' events), hrl_ckpts.tgz (each downstream run's latest.pt, optimiser states included, so that a
 # later session resumes exactly; split into .aa/.ab when over 15 MB; the smallest first, up to FIG7_CKPT_MB = 44 MB
-# in all, since the device sends back about 64 MB a call and a lost part spoils the archive: SafeRL's checkpoints,
-# 25 MB each with its safety critic, are the first left out), warp_cache.tgz (once, if under 15 MB).
+# (45 at most) and to what the call's other files leave of 60 MB, since the device sends back about 64 MB a call and
+# a lost part spoils the archive: SafeRL's checkpoints, 25 MB each with its safety critic, are the first left out;
+# session.log names those), warp_cache.tgz (once, if under 15 MB).
 # A skill run's full checkpoint (28 MB with its optimiser states) does not fit beside them: `skills` resumes one
 # from RESUME_DIR/skill_<name>.pt, but bringing it back is left to a call of its own.
 set -uo pipefail
@@ -55,31 +56,37 @@ slim_skills() {  # the final checkpoint of each finished skill run, without what
   done
 }
 
+send_checkpoints() {  # the runs' latest.pt, smallest first, as many as fit: a part the device drops spoils the rest
+  rm -f "$out"/hrl_ckpts.tgz*
+  [ -d "$work/ckpts" ] && compgen -G "$work/ckpts/*.pt" > /dev/null || return 0
+  local mib=$(( 1024 * 1024 )) used cap total=0 size name kept=() left_out=()
+  used=$(du -cb "$out" | tail -n 1 | cut -f 1)  # what this call already sends beside them (about 64 MB in all)
+  cap=$(( ${FIG7_CKPT_MB:-44} * mib )); [ "$cap" -gt $(( 45 * mib )) ] && cap=$(( 45 * mib ))  # 3 parts: 8 files
+  [ $(( 60 * mib - used )) -lt "$cap" ] && cap=$(( 60 * mib - used ))
+  while read -r size name; do
+    if [ $(( total + size )) -le "$cap" ]; then kept+=("$name"); total=$(( total + size )); else left_out+=("$name"); fi
+  done < <(cd "$work/ckpts" && stat -c '%s %n' -- *.pt | sort -n)
+  [ ${#left_out[@]} -gt 0 ] && log "checkpoints not sent (over $(( cap / mib )) MiB, FIG7_CKPT_MB=${FIG7_CKPT_MB:-44} and \
+what else this call sends): ${left_out[*]}"
+  [ ${#kept[@]} -gt 0 ] || return 0
+  tar czf "$work/hrl_ckpts.tgz" -C "$work/ckpts" "${kept[@]}"
+  if [ "$(stat -c %s "$work/hrl_ckpts.tgz")" -gt $(( 15 * mib )) ]; then
+    split -b 15M "$work/hrl_ckpts.tgz" "$out/hrl_ckpts.tgz."
+  else
+    cp "$work/hrl_ckpts.tgz" "$out/"
+  fi
+}
+
 collect() {
   slim_skills
   tar czf "$out/skills.tgz" -C "$skills" --exclude=checkpoints --exclude='*.pid' . 2>/dev/null
   tar czf "$out/runs.tgz" -C "$runs" --exclude=checkpoints --exclude='*.pid' . 2>/dev/null
   (cd "$runs" && ls -d */checkpoints/latest.pt 2>/dev/null | while read -r ck; do
      name=${ck%%/*}; mkdir -p "$work/ckpts"; cp -L "$ck" "$work/ckpts/$name.pt"; done)
-  rm -f "$out"/hrl_ckpts.tgz*
-  if [ -d "$work/ckpts" ]; then  # the smallest first, as many as fit FIG7_CKPT_MB: a part that does not come back
-    local cap=$(( ${FIG7_CKPT_MB:-44} * 1024 * 1024 )) total=0 size kept=() left_out=()  # makes the rest useless
-    while read -r size name; do
-      if [ $(( total + size )) -le "$cap" ]; then kept+=("$name"); total=$(( total + size )); else left_out+=("$name"); fi
-    done < <(cd "$work/ckpts" && stat -c '%s %n' -- *.pt | sort -n)
-    [ ${#left_out[@]} -gt 0 ] && log "checkpoints not sent (over FIG7_CKPT_MB=${FIG7_CKPT_MB:-44}): ${left_out[*]}"
-    if [ ${#kept[@]} -gt 0 ]; then
-      tar czf "$work/hrl_ckpts.tgz" -C "$work/ckpts" "${kept[@]}"
-      if [ "$(stat -c %s "$work/hrl_ckpts.tgz")" -gt $(( 15 * 1024 * 1024 )) ]; then
-        split -b 15M "$work/hrl_ckpts.tgz" "$out/hrl_ckpts.tgz."
-      else
-        cp "$work/hrl_ckpts.tgz" "$out/"
-      fi
-    fi
-  fi
   send_warp_cache
   cp "$skills"/*.log "$runs"/*.log "$work/logs/" 2>/dev/null
   tar czf "$out/logs.tgz" -C "$work/logs" . 2>/dev/null
+  send_checkpoints  # last: into what is left of the call's transfer
   for f in "$skills"/*.log "$runs"/*.log; do
     [ -f "$f" ] && log "$(basename "$f" .log): $(grep -E '^\[(train|hrl)\] (iteration|done)' "$f" | tail -n 1 | cut -c 1-220)"
   done

@@ -29,9 +29,15 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "src"))
 
 
+def box_yaw(state: torch.Tensor) -> torch.Tensor:
+    """The box's yaw from AMBIDEX's policy observation (its rotation matrix, row major, at entries 3-11)."""
+    return torch.atan2(state[:, 6], state[:, 3])  # R10, R00
+
+
 class StepRecorder:
     """Stands in for the base env under the hierarchical env: forwards everything, and keeps per world the
-    first control step at which ``extras['unsafe']`` was set, with its constraint mask and the joint positions."""
+    first control step at which ``extras['unsafe']`` was set, with its constraint mask and the joint positions
+    (normalised, at the end of that control step), over each world's first episode only."""
 
     def __init__(self, env) -> None:
         self._env = env
@@ -41,8 +47,9 @@ class StepRecorder:
         self.first_mask = torch.zeros(n, dtype=torch.long, device=dev)
         self.first_q = torch.zeros(n, env.num_actions, device=dev)
         self.first_yaw = torch.zeros(n, device=dev)
-        self.start_yaw: torch.Tensor | None = None
+        self.start_yaw = box_yaw(env.get_observations()["policy"])
         self.yaw = torch.zeros(n, device=dev)
+        self.episode_over = torch.zeros(n, dtype=torch.bool, device=dev)
 
     def __getattr__(self, name):
         return getattr(self._env, name)
@@ -51,16 +58,15 @@ class StepRecorder:
         obs, rewards, dones, extras = self._env.step(actions)
         self.steps += 1
         nxt = extras["next_state"]
-        yaw = torch.atan2(nxt[:, 6], nxt[:, 3])  # rotation matrix, row major: R10, R00
-        if self.start_yaw is None:
-            self.start_yaw = yaw.clone()
-        turned = torch.remainder(yaw - self.start_yaw + math.pi, 2 * math.pi) - math.pi
-        self.yaw = turned
-        new = (extras["unsafe"] > 0) & (self.first_step < 0)
+        live = ~self.episode_over
+        turned = torch.remainder(box_yaw(nxt) - self.start_yaw + math.pi, 2 * math.pi) - math.pi
+        self.yaw = torch.where(live, turned, self.yaw)
+        new = (extras["unsafe"] > 0) & (self.first_step < 0) & live
         self.first_step[new] = self.steps
         self.first_mask[new] = extras["constraint_mask"].long()[new]
         self.first_q[new] = nxt[new, 18:18 + self._env.num_actions]
         self.first_yaw[new] = turned[new]
+        self.episode_over |= dones.to(torch.bool)
         return obs, rewards, dones, extras
 
 
@@ -124,7 +130,8 @@ def main() -> None:
     spec = getattr(recorder, "spec", None)
     joints = list(spec.joint_names) if spec is not None else [f"joint {i}" for i in range(recorder.num_actions)]
     threshold = float(OmegaConf.select(cfg, "safety.joint_position.fraction", default=0.95))
-    over = recorder.first_q[failed].abs() >= threshold - 1e-3
+    on_limit = failed & (((recorder.first_mask >> names.index("joint_position")) & 1) > 0)
+    over = recorder.first_q[on_limit].abs() >= threshold - 1e-3  # q at the step's end; the kernel checks every substep
     by_joint = {joints[j]: int(over[:, j].sum()) for j in range(len(joints)) if int(over[:, j].sum())}
     steps = recorder.first_step[failed]
     result = {
@@ -137,7 +144,7 @@ def main() -> None:
                           "after_2t_train": int((steps > 2 * t_train).sum())},
         "first_failure_steps": sorted(int(s) for s in steps),
         "constraints_at_first_failure": by_constraint,
-        "joints_past_threshold_at_first_failure": by_joint,
+        "joints_past_threshold_at_first_failure": by_joint,  # joint-position failures only, q at the step's end
         "abs_yaw_turned_at_failure_rad": float(recorder.first_yaw[failed].abs().mean()) if failed.any() else None,
         "abs_yaw_turned_safe_end_rad": float(recorder.yaw[~failed].abs().mean()) if (~failed).any() else None,
     }

@@ -49,8 +49,9 @@ def build_train_cfg(cfg: DictConfig) -> dict:
     schedule = cfg.policy.get("noise_schedule") or {}
     final_scale, schedule_iterations = schedule.get("final_scale", 1.0), schedule.get("iterations", 1)
     require(isinstance(final_scale, (int, float)) and not isinstance(final_scale, bool) and math.isfinite(final_scale)
-            and final_scale > 0, "policy.noise_schedule.final_scale", final_scale,
-            "a finite number > 0 (1: no schedule; 4: about half the policy's std at the end)")
+            and final_scale >= 1, "policy.noise_schedule.final_scale", final_scale,
+            "a finite number >= 1 (1: no schedule; 4: about half the policy's std at the end; below 1 a Beta's "
+            "concentrations would fall under 1, a U-shaped distribution)")
     require(isinstance(schedule_iterations, int) and not isinstance(schedule_iterations, bool)
             and schedule_iterations >= 1, "policy.noise_schedule.iterations", schedule_iterations, "an integer >= 1")
     if distribution == "beta":  # bounded to the env's [-1, 1] by construction (rsl-rl-lib's BetaDistribution)

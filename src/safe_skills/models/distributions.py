@@ -35,9 +35,9 @@ class BetaPolicyDistribution(BetaDistribution):
                  final_scale: float = 1.0, schedule_iterations: int = 1):
         if not 0.0 < init_std < 1.0:
             raise ValueError(f"policy.init_std={init_std!r} is not allowed for a Beta policy: expected a value in (0, 1)")
-        if not (math.isfinite(final_scale) and final_scale > 0.0):
+        if not (math.isfinite(final_scale) and final_scale >= 1.0):
             raise ValueError(f"policy.noise_schedule.final_scale={final_scale!r} is not allowed: expected a finite "
-                             f"value > 0 (1: no schedule; 4: about half the std at the end)")
+                             f"value >= 1 (1: no schedule; 4: about half the std at the end)")
         if not (isinstance(schedule_iterations, int) and schedule_iterations >= 1):
             raise ValueError(f"policy.noise_schedule.iterations={schedule_iterations!r} is not allowed: expected an "
                              f"integer >= 1")

@@ -94,8 +94,8 @@ class FrozenSkills(nn.Module):
         self.actor = MLPModel(example, {"actor": ["policy"]}, "actor", self.num_actions, **actor_cfg)
         self.actor.load_state_dict(ckpt.payload["actor_state_dict"])
         set_progress = getattr(self.actor.distribution, "set_progress", None)
-        if set_progress is not None:  # sampled actions with the noise the training ended with (policy.noise_schedule)
-            set_progress(int(ckpt.payload.get("iter", 0)))
+        if set_progress is not None:  # sampled actions with the noise of the last trained iteration (noise_schedule)
+            set_progress(max(int(ckpt.payload.get("iter", 0)) - 1, 0))
         self.discriminator = build_discriminator(  # the factory SASD's skill-discovery add-on builds with
             fp["discriminator_objective"], int(fp["discovery_dim"]), self.skill_dim, fp["discriminator_hidden_dims"]
         )
