@@ -26,21 +26,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 
 def scale_concentrations(distribution, scale: float, parser: argparse.ArgumentParser) -> None:
-    """Make a Beta policy's ``update`` multiply both concentrations by ``scale`` (its mean unchanged)."""
-    from rsl_rl.modules.distribution import BetaDistribution
-    from torch.distributions import Beta
+    """Multiply a Beta policy's two concentrations by ``scale`` (its mean unchanged), on top of any noise schedule:
+    :class:`~safe_skills.models.distributions.BetaPolicyDistribution` applies ``concentration_scale`` in ``update``."""
+    from safe_skills.models.distributions import BetaPolicyDistribution
 
-    if not isinstance(distribution, BetaDistribution):
+    if not isinstance(distribution, BetaPolicyDistribution):
         parser.error(f"--concentration-scale needs a Beta policy; this one's is {type(distribution).__name__}")
-    trained_update = distribution.update
-
-    def update(mlp_output: torch.Tensor) -> None:
-        trained_update(mlp_output)
-        distribution._alpha = distribution._alpha * scale
-        distribution._beta = distribution._beta * scale
-        distribution._distribution = Beta(distribution._alpha, distribution._beta)
-
-    distribution.update = update
+    distribution.concentration_scale *= scale
 
 
 def main() -> None:
