@@ -128,6 +128,20 @@ def test_eval_writes_eval_json_and_plots(skill_checkpoint, tmp_path):
     assert "safety@T_train" in proc.stdout
 
 
+def test_goal_horizon_longer_than_the_safety_horizon_is_run_whole(skill_checkpoint, tmp_path):
+    # a downstream-length goal (45 steps) on skills trained with T = 30, safety measured to 1 x T_train only:
+    # the goals must run their 45 steps, not be cut to the safety horizon
+    out = tmp_path / "long_goals"
+    proc = run_cli("eval", f"checkpoint={skill_checkpoint}", "env.num_envs=4", "device=cpu", "eval.steps_per_skill=[10]",
+                   "eval.horizon_factor=1", "eval.goal.horizon=45", "eval.goal.method=metra", "eval.goal.replan_every=5",
+                   "eval.render.enabled=false", "eval.calibration.enabled=false", f"hydra.run.dir={out}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = json.loads((out / "eval.json").read_text())
+    assert result["horizon"] == 30 and len(result["safety_rate_over_horizon"]["10"]) == 30
+    assert {g["horizon"] for g in result["goal_following_runs"]} == {45}
+    assert "horizon 30, goals 45 steps" in proc.stdout
+
+
 def test_eval_follows_goals_with_the_learned_goal_to_skill_map(skill_checkpoint, tmp_path):
     # tiny scale: 8 worlds x 20 steps of prior skills and one practice round, pairs of skills of 4 steps each
     out = tmp_path / "learned"

@@ -207,11 +207,15 @@ def evaluate_checkpoint(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, out
     horizon = int(round(e.horizon_factor * t_train))
     ns = sorted(set(int(n) for n in e.steps_per_skill))
     require(max(ns) <= horizon, "eval.steps_per_skill", ns, f"values <= the longest horizon ({horizon})")
+    # goals run eval.goal.horizon steps, which may be longer than the safety horizon (e.g. a downstream T of 250
+    # on skills trained with T = 75): the episodes are made long enough for both
+    goal_horizon = int(e.goal.get("horizon") or horizon)
     t0 = time.perf_counter()
+    goal_note = f", goals {goal_horizon} steps" if e.goal.enabled and goal_horizon != horizon else ""
     print(f"[eval] {ckpt.label}: {ckpt.path} (iteration {ckpt.payload.get('iter')}), T_train = {t_train}, "
-          f"n_train = {n_train}, horizon {horizon}", flush=True)
+          f"n_train = {n_train}, horizon {horizon}{goal_note}", flush=True)
     skills = FrozenSkills(ckpt, device)
-    env = build_eval_env(ckpt, cfg, device, horizon)
+    env = build_eval_env(ckpt, cfg, device, max(horizon, goal_horizon) if e.goal.enabled else horizon)
     print(f"[eval] {env.num_envs} worlds on {device}", flush=True)
     result: dict = {
         "checkpoint": str(ckpt.path), "label": ckpt.label, "iteration": ckpt.payload.get("iter"),
@@ -219,7 +223,7 @@ def evaluate_checkpoint(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, out
     }
     gamma = float(ckpt.run_config.get("algo", {}).get("safety_critic", {}).get("gamma", 0.99))
     result.update(evaluate_repertoire(env, skills, e, t_train=t_train, n_train=n_train, horizon=horizon,
-                                      seed=int(cfg.seed), label=ckpt.label, out=out,
+                                      goal_horizon=goal_horizon, seed=int(cfg.seed), label=ckpt.label, out=out,
                                       critic=load_safety_critic(ckpt, device), critic_gamma=gamma))
     result["config"] = OmegaConf.to_container(cfg, resolve=True)
     result["run_config"] = ckpt.run_config

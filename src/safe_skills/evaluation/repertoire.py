@@ -27,9 +27,9 @@ def summary_horizons(t_train: int, horizon: int) -> list[int]:
 
 def evaluate_repertoire(env, skills: FrozenSkills, eval_cfg: Any, *, t_train: int, n_train: int, horizon: int,
                         seed: int, label: str, out: Path, critic: SafetyCritic | None = None,
-                        critic_gamma: float = 0.99) -> dict:
-    """Measure ``skills`` in ``env`` (episodes longer than ``horizon``) as ``eval_cfg`` (the ``eval`` section)
-    says; the plots and the animation go to ``out``, their names to ``result["files"]``. With ``critic`` (the
+                        critic_gamma: float = 0.99, goal_horizon: int | None = None) -> dict:
+    """Measure ``skills`` in ``env`` (episodes longer than ``horizon`` and than ``goal_horizon``, the goal
+    following's steps, null: ``horizon``) as ``eval_cfg`` (the ``eval`` section) says; the plots and the animation go to ``out``, their names to ``result["files"]``. With ``critic`` (the
     run's Q_safe, discount ``critic_gamma``) also its calibration."""
     e = eval_cfg
     stochastic = bool(e.stochastic)
@@ -76,8 +76,8 @@ def evaluate_repertoire(env, skills: FrozenSkills, eval_cfg: Any, *, t_train: in
 
     # 3. zero-shot goal following: the skill re-chosen every k steps (each k of the list) by eval.goal.method
     if e.goal.enabled:
-        runs, fit = goal_following_runs(env, skills, e.goal, n_train=n_train, horizon=horizon, seed=seed,
-                                        stochastic=stochastic)
+        runs, fit = goal_following_runs(env, skills, e.goal, n_train=n_train, horizon=goal_horizon or horizon,
+                                        seed=seed, stochastic=stochastic)
         result["goal_following"] = runs[0]  # position goals, the first re-planning interval
         result["goal_following_runs"] = runs
         if fit is not None:
@@ -133,13 +133,17 @@ def _coverage(env, skills: FrozenSkills, e: Any, *, n_train: int, seed: int, sto
 def goal_following_runs(env, skills: FrozenSkills, goal_cfg: Any, *, n_train: int, horizon: int, seed: int,
                         stochastic: bool) -> tuple[list[dict], dict | None]:
     """Zero-shot goal following for every re-planning interval of ``goal_cfg.replan_every`` (null: n_train), on
-    position goals, then on pose goals; each for ``goal_cfg.horizon`` steps (null: ``horizon``), the skill chosen
+    position goals, then on pose goals; each for ``goal_cfg.horizon`` steps (null: ``horizon``; ``env``'s episodes
+    must be longer), the skill chosen
     by ``goal_cfg.method``. For ``learned``, the forward model is first fitted on the skills' outcomes recorded in
     ``env`` (``goal_cfg.learned``); its fit report is returned beside the runs (else None)."""
     intervals = goal_cfg.replan_every
     intervals = [intervals] if intervals is None or isinstance(intervals, int) else list(intervals)
     intervals = [int(k or n_train) for k in intervals]
-    steps = min(int(goal_cfg.get("horizon") or horizon), horizon)
+    steps = int(goal_cfg.get("horizon") or horizon)
+    if steps >= env.max_episode_length:
+        raise ValueError(f"goal following needs episodes longer than its {steps} steps; the env's are "
+                         f"{env.max_episode_length} (build it with env.episode_length > eval.goal.horizon)")
     method = str(goal_cfg.get("method", "metra"))
     selector, fit = None, None
     if method == "learned":
