@@ -4,23 +4,27 @@
 # detached so that they outlive the call that started them; every call ends by collecting what exists into OUT.
 #
 #   bash tools/gpu_fig7.sh skills OUT CALL_SECONDS SKILL_ITERATIONS [NUM_ENVS=4096] [SEED=0]
-#       warm Warp's kernel cache with a 2-step rollout, then train SASD (eps 0.05) and SD side by side for
-#       SKILL_ITERATIONS iterations each; wait until the call's CALL_SECONDS are nearly up; collect
+#       warm Warp's kernel cache with a 2-step rollout, then train SASD (eps 0.05) and SD (or SKILL_PLAN's runs)
+#       side by side for SKILL_ITERATIONS iterations each; wait until the call's CALL_SECONDS are nearly up; collect
 #   bash tools/gpu_fig7.sh hrl OUT CALL_SECONDS PLAN [RESUME_DIR]
 #       wait for the skills (if they are still training here), write their slim checkpoints, then launch every
 #       run of PLAN (tools/fig7_plans/*.txt) that has not finished: resumed from this machine's latest.pt, else
 #       from RESUME_DIR/<name>.pt (brought back by an earlier session), else fresh; wait; collect
 #   bash tools/gpu_fig7.sh more OUT CALL_SECONDS          # the runs go on; collected at the end of the call
-#   bash tools/gpu_fig7.sh eval OUT CALL_SECONDS          # zero-shot goal following of both repertoires; collect
+#   bash tools/gpu_fig7.sh eval OUT CALL_SECONDS          # zero-shot goal following of EVAL_SKILLS; collect
 #   bash tools/gpu_fig7.sh restore-cache WARP_CACHE_TGZ   # before the first run on a fresh machine: the Warp kernel
 #       cache an earlier call brought back (warp_cache.tgz), so that mujoco-warp is not compiled again (242 s on
 #       the H100 of 2026-12-16). Carry it in a call of its own (with the bundle's half it exceeds one transfer)
 #
 # EVAL_OVERRIDES adds Hydra overrides to the eval phase (e.g. "eval.goal.learned.batch_size=8192" for 4,096 worlds).
-# SKILL_OVERRIDES adds Hydra overrides to both skill runs (e.g. "algo.discriminator.input_scale=1.0", the paper's metric, not the default since 2026-12-19).
-# Skills come from this machine's skill runs, else from SKILLS_SASD / SKILLS_SD (slim checkpoints, e.g. those a
-# session committed under results/checkpoints/). A plan line is `NAME TASK METHOD SEED ENV_STEPS [OVERRIDES...]`,
-# METHOD one of sasd, sd (HRL on that repertoire) or saferl. Every run uses NUM_WORLDS (default 4096) worlds.
+# SKILL_OVERRIDES adds Hydra overrides to every skill run (e.g. "algo.discriminator.input_scale=1.0", the paper's metric, not the default since 2026-12-19).
+# SKILL_PLAN names a file of skill runs, one per line `NAME EXPERIMENT [OVERRIDES...]` (e.g. `sasd_t150 sasd_eps005
+# env.episode_length=150`; tools/fig7_plans/skills/*.txt); without it the two runs `sasd sasd_eps005` and `sd sd`.
+# Skills come from this machine's skill runs, else from SKILLS_<NAME> (SKILLS_SASD, SKILLS_SD, SKILLS_SASD_T150: slim
+# checkpoints, e.g. those a session committed under results/checkpoints/). A plan line is `NAME TASK METHOD SEED
+# ENV_STEPS [OVERRIDES...]`, METHOD saferl or the NAME of a repertoire (sasd, sd, or one of SKILL_PLAN: HRL on it).
+# EVAL_SKILLS (default "sasd sd") names the repertoires the eval phase compares. Every run uses NUM_WORLDS (default
+# 4096) worlds.
 #
 # What comes back (at most 8 files, 16 MiB each): session.log, logs.tgz (nvidia-smi, versions, every log, the
 # eval), runs.tgz (TensorBoard events and configs of every run), skills.tgz (the slim skill checkpoints and
@@ -49,10 +53,16 @@ source "$here/tools/gpu_call_lib.sh"
 skill_pids() { ls "$skills"/*.pid 2>/dev/null; }
 run_pids() { ls "$runs"/*.pid 2>/dev/null; }
 
-slim_skills() {  # the final checkpoint of each finished skill run, without what HRL does not need
-  for name in sasd sd; do
-    local ck=$skills/$name/checkpoints/latest.pt
-    [ -f "$ck" ] && python3 "$here/tools/slim_checkpoint.py" "$ck" "$skills/$name.pt" --keep skills 2>> "$out/session.log"
+skill_plan() {  # the skill runs, `NAME EXPERIMENT [OVERRIDES...]` per line, comments and blank lines dropped
+  if [ -n "${SKILL_PLAN:-}" ]; then grep -Ev '^[[:space:]]*(#|$)' "$SKILL_PLAN"; else printf 'sasd sasd_eps005\nsd sd\n'; fi
+}
+
+slim_skills() {  # the latest checkpoint of each skill run of this machine, without what HRL does not need
+  local ck name
+  for ck in "$skills"/*/checkpoints/latest.pt; do
+    [ -f "$ck" ] || continue
+    name=${ck#"$skills"/}; name=${name%%/*}
+    python3 "$here/tools/slim_checkpoint.py" "$ck" "$skills/$name.pt" --keep skills 2>> "$out/session.log"
   done
 }
 
@@ -92,21 +102,21 @@ collect() {
   done
 }
 
-skills_for() {  # the slim checkpoint of a repertoire: this machine's, else SKILLS_SASD / SKILLS_SD
+skills_for() {  # the slim checkpoint of a repertoire: this machine's, else SKILLS_<NAME> (SKILLS_SASD, SKILLS_SD, ...)
   local name=$1 var="SKILLS_${1^^}"
   if [ "${FIG7_SKILLS:-}" != given ] && [ -f "$skills/$name.pt" ]; then echo "$skills/$name.pt"; else echo "${!var:-}"; fi
 }
 
-start_skills() {  # start_skills ITERATIONS WORLDS SEED [RESUME_DIR]: SASD (eps 0.05) and SD, detached; resumed where possible
-  local iterations=$1 n=$2 seed=$3 resume_dir=${4:-} name exp resume
+start_skills() {  # start_skills ITERATIONS WORLDS SEED [RESUME_DIR]: the runs of skill_plan, detached; resumed where possible
+  local iterations=$1 n=$2 seed=$3 resume_dir=${4:-} name exp extra resume
+  [ -z "${SKILL_PLAN:-}" ] || [ -f "$SKILL_PLAN" ] || { log "no skill plan file $SKILL_PLAN"; exit 2; }
   nvidia-smi > "$work/logs/nvidia-smi.txt" 2>&1
   python3 -c "import torch; from importlib.metadata import version as v; print({p: v(p) for p in \
 ('torch', 'warp-lang', 'newton', 'mujoco-warp', 'rsl-rl-lib')}, torch.cuda.get_device_name(0))" > "$work/logs/versions.txt" 2>&1
   log "versions: $(tail -n 1 "$work/logs/versions.txt")"
   warm "$work/logs/warm.log"
-  for name in sasd sd; do
+  while read -r name exp extra; do
     running "$skills/$name.pid" && continue
-    exp=$([ $name = sasd ] && echo sasd_eps005 || echo sd)
     resume=()
     if [ -f "$skills/$name/checkpoints/latest.pt" ]; then resume=(resume="$skills/$name/checkpoints/latest.pt")
     elif [ -n "$resume_dir" ] && [ -f "$resume_dir/skill_$name.pt" ]; then resume=(resume="$resume_dir/skill_$name.pt")
@@ -114,9 +124,9 @@ start_skills() {  # start_skills ITERATIONS WORLDS SEED [RESUME_DIR]: SASD (eps 
     # shellcheck disable=SC2086
     detach 1700 "$skills/$name.log" "$skills/$name.pid" python3 -m safe_skills train +experiment=$exp env.num_envs="$n" \
       device="$device" seed="$seed" train.max_iterations="$iterations" train.save_interval=25 hydra.run.dir="$skills/$name" \
-      "${resume[@]}" ${SKILL_OVERRIDES:-}
-    log "skills $name started: $exp, $n worlds, $iterations iterations, seed $seed ${resume[*]} ${SKILL_OVERRIDES:-}"
-  done
+      "${resume[@]}" ${SKILL_OVERRIDES:-} $extra
+    log "skills $name started: $exp, $n worlds, $iterations iterations, seed $seed ${resume[*]} ${SKILL_OVERRIDES:-} $extra"
+  done < <(skill_plan)
 }
 
 start_runs() {  # start_runs PLAN [RESUME_DIR]: every unfinished run of PLAN, detached, resumed where possible
@@ -130,10 +140,10 @@ start_runs() {  # start_runs PLAN [RESUME_DIR]: every unfinished run of PLAN, de
     args=(task="$task" seed="$seed" env.num_envs="$num_worlds" device="$device" train.max_env_steps="$steps"
           train.save_interval=10 hydra.run.dir="$dir")
     case "$method" in
-      sasd|sd) sk=$(skills_for "$method"); [ -f "$sk" ] || { log "$name: no $method skills"; continue; }
-               args+=(skills="$sk") ;;
       saferl) args+=(algo=saferl) ;;
-      *) log "$name: unknown method $method"; continue ;;
+      *) sk=$(skills_for "$method")
+         [ -f "$sk" ] || { log "$name: no skills $method (a skill run of this machine or SKILLS_${method^^})"; continue; }
+         args+=(skills="$sk") ;;
     esac
     if [ -f "$dir/checkpoints/latest.pt" ]; then args+=(resume="$dir/checkpoints/latest.pt")
     elif [ -n "$resume_dir" ] && [ -f "$resume_dir/$name.pt" ]; then args+=(resume="$resume_dir/$name.pt")
@@ -165,8 +175,8 @@ case "$phase" in
     wait_for 40 $(skill_pids) $(run_pids)
     collect ;;
   eval)
-    sasd=$(skills_for sasd); sd=$(skills_for sd)
-    timeout $(( $(left) - 40 )) python3 -m safe_skills eval "checkpoints=[$sasd,$sd]" device="$device" \
+    cks=""; for name in ${EVAL_SKILLS:-sasd sd}; do cks="$cks${cks:+,}$(skills_for "$name")"; done
+    timeout $(( $(left) - 40 )) python3 -m safe_skills eval "checkpoints=[$cks]" device="$device" \
       "eval.steps_per_skill=[25]" eval.render.enabled=false "eval.goal.replan_every=[1,5,25]" \
       hydra.run.dir="$work/logs/eval" ${EVAL_OVERRIDES:-} > "$work/logs/eval.log" 2>&1
     log "eval exit $?: $(grep 'goal following' "$work/logs/eval.log" | tr '\n' ';' | cut -c 1-600)"
