@@ -44,6 +44,7 @@ eval:
       later_candidates: 32   # plan_depth 2: second skills scored after each first one
       path_cost: closest     # a predicted path's cost: mean (its time-averaged distance) or closest (its least distance where a skill held until the next re-plan can stop; docs/eval.md)
       settle_within: 1.0     # worlds within this many position tolerances of the goal score paths by mean whatever path_cost says (closest far, mean near; 0: off); with closest the best measured (docs/results.md)
+      rotation_weight: 1.0   # pose goals: the yaw error's weight against the position error in the cost (units: position_tolerance, rotation_tolerance / rotation_weight)
       practice_rounds: 1     # then follow practice goals (other draws) with the map this many times, adding what it recorded, and fit again
       practice_replan_every: 5
       hidden_dims: [256, 256]

@@ -62,6 +62,11 @@ def test_the_map_plans_on_the_task_s_own_features():
     assert torch.allclose(rot.scale, torch.tensor([0.0, 0.0, 0.3]))
     pose = task_goal_view(BoxTask(TaskCfg(name="pose"), 3, "cpu"), "cpu")
     assert bool((pose.scale > 0).all())
+    # rotation_weight 0.5: the yaw's unit doubles for pose goals (it counts half); orientation has the yaw alone
+    half = task_goal_view(BoxTask(TaskCfg(name="pose"), 3, "cpu"), "cpu", rotation_weight=0.5)
+    assert torch.allclose(half.scale, pose.scale * torch.tensor([1.0, 1.0, 2.0]))
+    rot_half = task_goal_view(BoxTask(TaskCfg(name="orientation", rotation_tolerance=0.3), 3, "cpu"), "cpu", 0.5)
+    assert torch.allclose(rot_half.scale, rot.scale)
 
 
 def test_goal_map_settings_refuse_bad_values():

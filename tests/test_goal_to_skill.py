@@ -269,3 +269,36 @@ def test_goal_planners_tool_names_a_bad_planner_or_checkpoint(argv, message, tmp
     done = subprocess.run([sys.executable, str(tool), str(tmp_path / "missing.pt"), *argv], capture_output=True,
                           text=True, timeout=120)
     assert done.returncode != 0 and message in done.stderr and "Traceback" not in done.stderr, done.stderr
+
+
+class TurnOrStay(nn.Module):
+    """A known forward model on (x, y, yaw): skills with z_0 > 0 turn the box by 0.1 rad a step and push it along +x
+    by 1 cm a step (turning drags it off); all others stay."""
+
+    horizons = HORIZONS
+
+    def forward(self, state: torch.Tensor, skill: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        steps = torch.tensor(self.horizons, dtype=skill.dtype).view(-1, 1)
+        turns = (skill[..., :1] > 0).to(skill.dtype).unsqueeze(-2)  # (..., 1, 1)
+        return turns * steps * torch.tensor([0.01, 0.0, 0.1], dtype=skill.dtype), state
+
+
+def test_rotation_weight_trades_the_goal_yaw_against_the_goal_position():
+    # the box at its goal position, 0.4 rad short of the goal yaw: turning (4 steps: 0.4 rad, 4 cm off) or staying.
+    # Tolerances 5 cm and 0.35 rad: turning costs 0.8 (position) against staying's 1.14 (yaw) with weight 1; with
+    # weight 0.5 the yaw's unit is 0.7 rad, staying costs 0.57 and wins
+    current, goal, angular = torch.zeros(1, 3), torch.tensor([[0.0, 0.0, 0.4]]), torch.tensor([False, False, True])
+    weights = time_weights(HORIZONS)
+
+    def chosen_turns(rotation_weight: float) -> bool:
+        scale = torch.tensor([0.05, 0.05, 0.35 / rotation_weight])
+        selector = GoalSkillSelector(TurnOrStay(), skill_dim=2, num_candidates=64, device="cpu", seed=0,
+                                     path_cost="closest", settle_within=0.0)
+        z = selector.choose(torch.zeros(1, 4), current, goal, scale, angular, hold=4)
+        return bool(z[0, 0] > 0)
+
+    assert path_costs(torch.tensor([[[[0.04, 0.0, 0.4]]]]), current, goal, torch.tensor([0.05, 0.05, 0.35]),
+                      angular, weights[-1:], "closest").item() == pytest.approx(0.8, abs=1e-5)
+    assert chosen_turns(1.0) and not chosen_turns(0.5)
+    with pytest.raises(ConfigError, match="eval.goal.learned.rotation_weight"):
+        GoalToSkillCfg(rotation_weight=0.0)

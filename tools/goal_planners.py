@@ -2,13 +2,15 @@
 """Several goal-following planners on one fitted goal-to-skill map: which way of choosing skills reaches most goals.
 
     python tools/goal_planners.py CHECKPOINT [--worlds 128] [--map MAP.pt] \
-        [--planners mean closest closest:1.0] [--replan-every 5] [--horizon 250] [--device cpu] [--seed 0]
+        [--planners mean closest closest:1.0] [--replan-every 5] [--horizon 250] [--device cpu] [--seed 0] \
+        [--kind pose --rotation-weights 1 0.5]
 
 Fits the learned goal-to-skill map of ``safe-skills eval`` once (its defaults, ``conf/eval.yaml``'s
 ``eval.goal.learned``: prior skills recorded for the goal horizon, one practice round), or loads one this tool saved
 before (``--map``; written next to the checkpoint as ``<name>.goal_map.pt`` when not given and not there yet), then
 follows the same position goals (or pose goals: ``--kind pose``; drawn as the eval draws them, ``--seed``) with each planner of ``--planners``:
-``mean`` or ``closest`` (``eval.goal.learned.path_cost``), with ``:X`` the ``settle_within`` of X tolerances.
+``mean`` or ``closest`` (``eval.goal.learned.path_cost``), with ``:X`` the ``settle_within`` of X tolerances; for
+pose goals each with each ``--rotation-weights`` (``eval.goal.learned.rotation_weight``).
 Prints one line per planner: the share of goals within the tolerance at the end and at any step, the safety rate,
 and the success by the goal's compass bearing from the box's start. A fit takes 10-12 minutes on one CPU thread at
 128 worlds; each planner 5-7 minutes.
@@ -64,6 +66,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--kind", choices=["position", "pose"], default="position",
                         help="position goals, or pose goals (a position and a yaw, scored together)")
+    parser.add_argument("--rotation-weights", type=float, nargs="+", default=[1.0],
+                        help="pose goals: each planner with each of these eval.goal.learned.rotation_weight values")
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = parser.parse_args()
     planners = [parse_planner(p) for p in args.planners]
@@ -92,15 +96,20 @@ def main() -> None:
         torch.save(model.to_state(), map_path)
         print(f"map saved to {map_path}", flush=True)
     model.eval()
+    if any(not (w > 0 and w < float("inf")) for w in args.rotation_weights):
+        raise SystemExit(f"--rotation-weights {args.rotation_weights}: each must be a number > 0")
+    if args.kind != "pose" and args.rotation_weights != [1.0]:
+        raise SystemExit("--rotation-weights weighs the yaw of pose goals: use it with --kind pose")
     results = []
-    for how, settle in planners:
+    for (how, settle), weight in ((p, w) for p in planners for w in args.rotation_weights):
+        goal_cfg.learned.rotation_weight = weight
         selector = GoalSkillSelector(model, skills.skill_dim, cfg.candidates, args.device, seed=args.seed,
                                      plan_depth=cfg.plan_depth, later_candidates=cfg.later_candidates, path_cost=how,
                                      settle_within=settle)
         g = goal_following(env, skills, goal_cfg, seed=args.seed, horizon=args.horizon,
                            replan_every=args.replan_every, stochastic=False, kind=args.kind, selector=selector)
-        name = how + (f":{settle:g}" if settle else "")
-        results.append({"planner": name, **g})
+        name = how + (f":{settle:g}" if settle else "") + (f" rotation_weight {weight:g}" if args.kind == "pose" else "")
+        results.append({"planner": name, "rotation_weight": weight, **g})
         pose = f"pose success {g['pose_success_rate']:.3f}, " if args.kind == "pose" else ""
         print(f"{name}: {pose}within {g['position_tolerance']} m at the end {g['position_success_rate']:.3f}, at some step "
               f"{g['position_reached_at_any_step_rate']:.3f}, final error {g['mean_final_position_error_m']:.3f} m, "

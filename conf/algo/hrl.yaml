@@ -42,6 +42,7 @@ goal_map:               # the learned goal-to-skill map as omega's teacher or pr
     later_candidates: 32
     path_cost: mean       # not eval's closest + settle_within 1: as a prior that started lower and was level up to 0.39 M env steps (docs/hrl.md)
     settle_within: 0.0
+    rotation_weight: 1.0  # pose: the yaw error's weight against the position error in the map's cost
     practice_rounds: 1
     hidden_dims: [256, 256]
     epochs: 60

@@ -111,14 +111,16 @@ class TaskGoalView:
     """(N, F) the features of a task's present goals."""
 
 
-def task_goal_view(task: GoalTask, device: torch.device | str) -> TaskGoalView:
+def task_goal_view(task: GoalTask, device: torch.device | str, rotation_weight: float = 1.0) -> TaskGoalView:
     """The map's view of ``task``: a box task plans on the box's x, y and yaw (position: x, y in units of the
-    position tolerance; orientation: the yaw in units of the rotation tolerance; pose: both), the testbed's reach on
-    the point's x, y in units of its tolerance."""
+    position tolerance; orientation: the yaw in units of the rotation tolerance; pose: both, the yaw's unit
+    divided by ``rotation_weight``), the testbed's reach on the point's x, y in units of its tolerance."""
     cfg = task.cfg
     if isinstance(task, BoxTask):
         pos = float(cfg.position_tolerance) if task.name in ("position", "pose") else 0.0
         rot = float(cfg.rotation_tolerance) if task.name in ("orientation", "pose") else 0.0
+        if task.name == "pose":
+            rot /= float(rotation_weight)
         return TaskGoalView(BOX_FEATURES, torch.tensor([pos, pos, rot], device=device),
                             lambda t: BOX_FEATURES.read(t.goal))
     if task.name == "reach":
@@ -181,7 +183,7 @@ def fit_goal_map(env, cfg: GoalMapCfg, map_cfg: GoalToSkillCfg, *, seed: int,
     goals; returns the map as a prior and a report (its fit, the env steps it took). The env is reset after."""
     t0 = time.perf_counter()
     base, n = env.env, env.steps_per_skill
-    view = task_goal_view(env.task, env.device)
+    view = task_goal_view(env.task, env.device, map_cfg.rotation_weight)
     map_cfg = replace(map_cfg, practice_replan_every=int(cfg.replan_every or n))
     record_steps = int(map_cfg.steps or cfg.steps or base.max_episode_length)
     selector, fit = learn_goal_to_skill(base, env.skills, view.features, map_cfg, steps=record_steps, seed=seed + 31,

@@ -210,8 +210,9 @@ def use_goal_map(cfg: DictConfig, runner, env, run_dir: Path) -> None:
             state = load_checkpoint(str(cfg.resume), map_location=env.device).get("goal_map")
             if state is None:
                 raise CheckpointError(f"resume={cfg.resume} has no goal-to-skill map (algo.goal_map.use=residual)")
-            propose_with(GoalMapPrior.from_state(state, task_goal_view(env.task, env.device), env.steps_per_skill,
-                                                 env.device, seed=int(cfg.seed) + runner.completed_iterations))
+            view = task_goal_view(env.task, env.device, learned.rotation_weight)
+            propose_with(GoalMapPrior.from_state(state, view, env.steps_per_skill, env.device,
+                                                 seed=int(cfg.seed) + runner.completed_iterations))
             say("the map of the checkpoint proposes the skills omega corrects")
         return
     what = (f"omega imitates it for {map_cfg.rounds} DAgger round(s), then PPO" if map_cfg.use == "imitate" else

@@ -57,7 +57,7 @@ def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horiz
     every ``replan_every`` steps, by METRA's rule, or by ``selector`` (the learned map) when given. ``kind`` is
     ``position`` (the goal's rotation is the box's current one; the learned map scores the position alone) or
     ``pose`` (the learned map scores the position in units of the position tolerance plus the yaw in units of the
-    rotation tolerance).
+    rotation tolerance / ``goal_cfg.learned.rotation_weight``).
     """
     n = env.num_envs
     task = BoxTask(TaskCfg(name="pose", position_range=float(goal_cfg.position_range),
@@ -65,8 +65,10 @@ def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horiz
                            position_tolerance=float(goal_cfg.position_tolerance),
                            rotation_tolerance=float(goal_cfg.rotation_tolerance)), n, env.device, seed=seed)
     angular = BOX_FEATURES.angular_mask(env.device)
+    rotation_weight = float((goal_cfg.get("learned") or {}).get("rotation_weight", 1.0))  # the learned map's pose cost
     scale = torch.tensor([float(goal_cfg.position_tolerance)] * 2
-                         + [float(goal_cfg.rotation_tolerance) if kind == "pose" else 0.0], device=env.device)
+                         + [float(goal_cfg.rotation_tolerance) / rotation_weight if kind == "pose" else 0.0],
+                         device=env.device)
     goals: list[torch.Tensor] = []  # [p_g, R_g], a 12-value box pose per world, drawn at the rollout's own reset
     in_use: list[torch.Tensor] = []
 

@@ -61,6 +61,11 @@ class GoalToSkillCfg:
     ``path_cost`` says: near the goal the skill that gets there and stays wins over one that passes through
     (``closest`` far away, ``mean`` near; 0: off). On AMBIDEX's position goals 1 reached 0.51-0.60 where ``mean``
     reached 0.30-0.34 and ``closest`` alone 0.24-0.52 (docs/results.md)."""
+    rotation_weight: float = 1.0
+    """Pose goals: the weight of the yaw error against the position error in the cost, whose units are the
+    position tolerance and the rotation tolerance / ``rotation_weight`` (1: both tolerances count alike; below 1
+    the planner keeps the box near its goal position while it turns it). Position and orientation goals have one
+    term only, which this does not change."""
     practice_rounds: int = 1
     """After the first fit: rounds of following practice goals (other goals than the measured ones) with the map,
     each ``steps`` long, whose transitions are added before fitting again (0: the prior's data alone)."""
@@ -88,6 +93,8 @@ class GoalToSkillCfg:
         require(self.path_cost in PATH_COSTS, f"{key}.path_cost", self.path_cost, " or ".join(PATH_COSTS))
         require(math.isfinite(self.settle_within) and self.settle_within >= 0, f"{key}.settle_within",
                 self.settle_within, "a number >= 0 (goal tolerances; 0: off)")
+        require(math.isfinite(self.rotation_weight) and self.rotation_weight > 0, f"{key}.rotation_weight",
+                self.rotation_weight, "a number > 0 (1: the two tolerances count alike)")
         require(self.practice_rounds >= 0, f"{key}.practice_rounds", self.practice_rounds, "an integer >= 0")
         require(self.practice_replan_every >= 1, f"{key}.practice_replan_every", self.practice_replan_every,
                 "an integer >= 1")
