@@ -29,6 +29,7 @@ eval:
     enabled: true
     method: learned          # how z is chosen: learned (a forward model of the skills' outcomes, below) or metra (z = normalise(phi(g) - phi(s)))
     replan_every: [1, 5]     # re-choose z every this many steps: one value or a list (null: n_train)
+    kinds: [position, pose]  # goal kinds followed, each with every replan_every: position, orientation (the yaw alone) and/or pose
     horizon: null            # control steps to reach a goal (null: the longest horizon, horizon_factor x T_train; may be longer)
     position_range: 0.15     # goal x, y uniform within +-this of the box's start (m), on the table
     yaw_range: 3.141592653589793  # goal yaw uniform within +-this (rad)

@@ -134,12 +134,19 @@ def test_goal_horizon_longer_than_the_safety_horizon_is_run_whole(skill_checkpoi
     out = tmp_path / "long_goals"
     proc = run_cli("eval", f"checkpoint={skill_checkpoint}", "env.num_envs=4", "device=cpu", "eval.steps_per_skill=[10]",
                    "eval.horizon_factor=1", "eval.goal.horizon=45", "eval.goal.method=metra", "eval.goal.replan_every=5",
-                   "eval.render.enabled=false", "eval.calibration.enabled=false", f"hydra.run.dir={out}", cwd=tmp_path)
+                   "eval.goal.kinds=[orientation,position]", "eval.render.enabled=false",
+                   "eval.calibration.enabled=false", f"hydra.run.dir={out}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads((out / "eval.json").read_text())
     assert result["horizon"] == 30 and len(result["safety_rate_over_horizon"]["10"]) == 30
-    assert {g["horizon"] for g in result["goal_following_runs"]} == {45}
-    assert "horizon 30, goals 45 steps" in proc.stdout
+    runs = result["goal_following_runs"]
+    assert [g["kind"] for g in runs] == ["orientation", "position"] and {g["horizon"] for g in runs} == {45}
+    # each kind's success is its own: the yaw within 0.35 rad for orientation goals, 5 cm for position goals
+    assert runs[0]["success_rate"] == runs[0]["orientation_success_rate"]
+    assert runs[1]["success_rate"] == runs[1]["position_success_rate"]
+    assert all(0.0 <= g["pose_success_rate"] <= min(g["orientation_success_rate"], g["position_success_rate"])
+               for g in runs)
+    assert "horizon 30, goals 45 steps" in proc.stdout and "goal following (orientation goals" in proc.stdout
 
 
 def test_eval_follows_goals_with_the_learned_goal_to_skill_map(skill_checkpoint, tmp_path):
@@ -249,3 +256,7 @@ def test_eval_bad_input_gives_clear_errors(skill_checkpoint, tmp_path):
                    f"hydra.run.dir={tmp_path / 'g'}", cwd=tmp_path)
     assert proc.returncode == 2 and "eval.goal.yaw_reference='table' is not allowed: expected start or world" in proc.stderr
     assert "Traceback" not in proc.stderr
+    proc = run_cli("eval", f"checkpoint={skill_checkpoint}", "device=cpu", "eval.goal.kinds=[position,heading]",
+                   f"hydra.run.dir={tmp_path / 'h'}", cwd=tmp_path)
+    assert proc.returncode == 2 and "eval.goal.kinds=['position', 'heading'] is not allowed" in proc.stderr
+    assert "position, orientation, pose" in proc.stderr and "Traceback" not in proc.stderr

@@ -8,7 +8,7 @@
 Fits the learned goal-to-skill map of ``safe-skills eval`` once (its defaults, ``conf/eval.yaml``'s
 ``eval.goal.learned``: prior skills recorded for the goal horizon, one practice round), or loads one this tool saved
 before (``--map``; written next to the checkpoint as ``<name>.goal_map.pt`` when not given and not there yet), then
-follows the same position goals (or pose goals: ``--kind pose``; drawn as the eval draws them, ``--seed``) with each planner of ``--planners``:
+follows the same position goals (or orientation or pose goals: ``--kind``; drawn as the eval draws them, ``--seed``) with each planner of ``--planners``:
 ``mean`` or ``closest`` (``eval.goal.learned.path_cost``), with ``:X`` the ``settle_within`` of X tolerances; for
 pose goals each with each ``--rotation-weights`` (``eval.goal.learned.rotation_weight``).
 Prints one line per planner: the share of goals within the tolerance at the end and at any step, the safety rate,
@@ -64,8 +64,9 @@ def main() -> None:
     parser.add_argument("--horizon", type=int, default=250, help="control steps per goal (the HRL task's T)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--kind", choices=["position", "pose"], default="position",
-                        help="position goals, or pose goals (a position and a yaw, scored together)")
+    parser.add_argument("--kind", choices=["position", "orientation", "pose"], default="position",
+                        help="position goals, orientation goals (the yaw alone), or pose goals (a position and a yaw, "
+                             "scored together)")
     parser.add_argument("--rotation-weights", type=float, nargs="+", default=[1.0],
                         help="pose goals: each planner with each of these eval.goal.learned.rotation_weight values")
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
@@ -110,10 +111,10 @@ def main() -> None:
                            replan_every=args.replan_every, stochastic=False, kind=args.kind, selector=selector)
         name = how + (f":{settle:g}" if settle else "") + (f" rotation_weight {weight:g}" if args.kind == "pose" else "")
         results.append({"planner": name, "rotation_weight": weight, **g})
-        pose = f"pose success {g['pose_success_rate']:.3f}, " if args.kind == "pose" else ""
+        pose = f"{args.kind} success {g['success_rate']:.3f}, " if args.kind != "position" else ""
         print(f"{name}: {pose}within {g['position_tolerance']} m at the end {g['position_success_rate']:.3f}, at some step "
-              f"{g['position_reached_at_any_step_rate']:.3f}, final error {g['mean_final_position_error_m']:.3f} m, "
-              f"safety {g['safety_rate']:.3f}; by bearing: {bearing_summary(g['position_success_by_goal_bearing'])}",
+              f"{g['position_reached_at_any_step_rate']:.3f}, final error {g['mean_final_position_error_m']:.3f} m "
+              f"and {g['mean_final_rotation_error_rad']:.3f} rad, safety {g['safety_rate']:.3f}; by bearing: {bearing_summary(g['position_success_by_goal_bearing'])}",
               flush=True)
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))

@@ -117,7 +117,7 @@ def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
 def _evaluate_testbed(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, out: Path) -> dict:
     """A point-mass checkpoint: safety of composed skills and coverage (``evaluation.testbed``), to eval.json."""
     from safe_skills.evaluation.goal_following import method_phrase
-    from safe_skills.evaluation.repertoire import goal_to_skill_cfg
+    from safe_skills.evaluation.repertoire import goal_kinds, goal_to_skill_cfg
     from safe_skills.evaluation.testbed import evaluate_testbed
 
     method = str(cfg.eval.goal.get("method", "metra"))
@@ -164,11 +164,12 @@ def _validate(cfg: DictConfig) -> None:
     require(len(replan) > 0 and all(k is None or (isinstance(k, int) and k >= 1) for k in replan),
             "eval.goal.replan_every", replan, "an integer >= 1, null (n_train) or a non-empty list of them")
     from safe_skills.evaluation.goal_following import GOAL_METHODS
-    from safe_skills.evaluation.repertoire import goal_to_skill_cfg
+    from safe_skills.evaluation.repertoire import goal_kinds, goal_to_skill_cfg
 
     method = e.goal.get("method", "metra")
     require(method in GOAL_METHODS, "eval.goal.method", method, " or ".join(GOAL_METHODS))
     goal_to_skill_cfg(e.goal)
+    goal_kinds(e.goal)
     horizon = e.goal.get("horizon")
     require(horizon is None or (isinstance(horizon, int) and horizon >= 1), "eval.goal.horizon", horizon,
             "an integer >= 1 or null")

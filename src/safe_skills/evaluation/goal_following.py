@@ -28,6 +28,7 @@ from safe_skills.tasks.box_tasks import BoxTask, TaskCfg
 
 
 GOAL_METHODS = ("metra", "learned")
+GOAL_KINDS = ("position", "orientation", "pose")
 
 
 def method_phrase(method: str) -> str:
@@ -55,10 +56,14 @@ def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horiz
     Goals are drawn as the pose task draws them (x, y around the start, yaw; ``goal_cfg`` gives
     ``position_range``, ``yaw_range``, ``yaw_reference`` and the tolerances) and scored by its errors; the skill is re-chosen
     every ``replan_every`` steps, by METRA's rule, or by ``selector`` (the learned map) when given. ``kind`` is
-    ``position`` (the goal's rotation is the box's current one; the learned map scores the position alone) or
-    ``pose`` (the learned map scores the position in units of the position tolerance plus the yaw in units of the
-    rotation tolerance / ``goal_cfg.learned.rotation_weight``).
+    ``position`` (the goal's rotation is the box's current one; the learned map scores the position alone),
+    ``orientation`` (the goal's position is the box's current one; the map scores the yaw alone, success is the
+    rotation within its tolerance, the orientation task's) or ``pose`` (the learned map scores the position in units
+    of the position tolerance plus the yaw in units of the rotation tolerance / ``goal_cfg.learned.rotation_weight``).
+    ``success_rate`` is the kind's own success.
     """
+    if kind not in GOAL_KINDS:
+        raise ValueError(f"kind={kind!r}: expected one of {GOAL_KINDS}")
     n = env.num_envs
     task = BoxTask(TaskCfg(name="pose", position_range=float(goal_cfg.position_range),
                            yaw_range=float(goal_cfg.yaw_range), yaw_reference=str(goal_cfg.yaw_reference),
@@ -66,9 +71,10 @@ def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horiz
                            rotation_tolerance=float(goal_cfg.rotation_tolerance)), n, env.device, seed=seed)
     angular = BOX_FEATURES.angular_mask(env.device)
     rotation_weight = float((goal_cfg.get("learned") or {}).get("rotation_weight", 1.0))  # the learned map's pose cost
-    scale = torch.tensor([float(goal_cfg.position_tolerance)] * 2
-                         + [float(goal_cfg.rotation_tolerance) / rotation_weight if kind == "pose" else 0.0],
-                         device=env.device)
+    position_unit = 0.0 if kind == "orientation" else float(goal_cfg.position_tolerance)
+    yaw_unit = {"position": 0.0, "orientation": float(goal_cfg.rotation_tolerance),
+                "pose": float(goal_cfg.rotation_tolerance) / rotation_weight}[kind]
+    scale = torch.tensor([position_unit] * 2 + [yaw_unit], device=env.device)
     goals: list[torch.Tensor] = []  # [p_g, R_g], a 12-value box pose per world, drawn at the rollout's own reset
     in_use: list[torch.Tensor] = []
 
@@ -80,7 +86,8 @@ def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horiz
 
     def metra(box_pose: torch.Tensor, state: torch.Tensor, switch: torch.Tensor) -> torch.Tensor:
         goal = goal_of(box_pose)
-        target = goal if kind == "pose" else torch.cat([goal[:, :3], box_pose[:, 3:]], dim=-1)
+        target = {"pose": goal, "position": torch.cat([goal[:, :3], box_pose[:, 3:]], dim=-1),
+                  "orientation": torch.cat([box_pose[:, :3], goal[:, 3:]], dim=-1)}[kind]
         return skills.goal_skill(box_pose, target)
 
     def learned(box_pose: torch.Tensor, state: torch.Tensor, switch: torch.Tensor) -> torch.Tensor:
@@ -102,6 +109,8 @@ def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horiz
     start_err = task.errors(start)["position_error"]
     tolerance = float(goal_cfg.position_tolerance)
     pos_ok = pos_err < tolerance
+    rot_ok = rot_err < float(goal_cfg.rotation_tolerance)
+    pose_ok = task.success(final)
     # the box's planar distance to the goal at every step: was the goal reached and left, or never reached?
     path_err = (rec.box_positions[..., :2] - goal[None, :, :2]).norm(dim=-1)  # (horizon + 1, N)
     return {
@@ -109,7 +118,9 @@ def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horiz
         "position_tolerance": tolerance,
         "rotation_tolerance": float(goal_cfg.rotation_tolerance),
         "position_success_rate": float(pos_ok.float().mean()),
-        "pose_success_rate": float(task.success(final).float().mean()),
+        "pose_success_rate": float(pose_ok.float().mean()),
+        "orientation_success_rate": float(rot_ok.float().mean()),
+        "success_rate": float({"position": pos_ok, "orientation": rot_ok, "pose": pose_ok}[kind].float().mean()),
         "mean_final_position_error_m": float(pos_err.mean()),
         "mean_start_position_error_m": float(start_err.mean()),
         "mean_final_rotation_error_rad": float(rot_err.mean()),

@@ -13,7 +13,7 @@ from safe_skills.evaluation import metrics, plots
 from safe_skills.evaluation.calibration import calibration_line, measure_calibration
 from safe_skills.evaluation.goal_following import goal_following, method_phrase
 from safe_skills.evaluation.rollouts import run_skill_rollouts
-from safe_skills.config_utils import from_mapping
+from safe_skills.config_utils import from_mapping, require
 from safe_skills.models.safety_critic import SafetyCritic
 from safe_skills.skills.goal_to_skill import GoalToSkillCfg
 from safe_skills.skills.skill_policy import FrozenSkills
@@ -78,7 +78,7 @@ def evaluate_repertoire(env, skills: FrozenSkills, eval_cfg: Any, *, t_train: in
     if e.goal.enabled:
         runs, fit = goal_following_runs(env, skills, e.goal, n_train=n_train, horizon=goal_horizon or horizon,
                                         seed=seed, stochastic=stochastic)
-        result["goal_following"] = runs[0]  # position goals, the first re-planning interval
+        result["goal_following"] = runs[0]  # the first kind (position by default), the first re-planning interval
         result["goal_following_runs"] = runs
         if fit is not None:
             result["goal_to_skill_fit"] = fit
@@ -166,20 +166,31 @@ def goal_following_runs(env, skills: FrozenSkills, goal_cfg: Any, *, n_train: in
               f"state {report.validation_state_r2:.2f}; plan depth {learned_cfg.plan_depth}", flush=True)
     how = method_phrase("metra" if selector is None else "learned")
     runs = []
-    for kind in ("position", "pose"):
+    for kind in goal_kinds(goal_cfg):
         for k in intervals:
             g = goal_following(env, skills, goal_cfg, seed=seed, horizon=steps, replan_every=k, stochastic=stochastic,
                                kind=kind, selector=selector)
             runs.append(g)
-            rate = g["position_success_rate"] if kind == "position" else g["pose_success_rate"]
             print(f"[eval] goal following ({kind} goals, {how} re-planned every {k} steps, {steps} steps): success "
-                  f"{rate:.3f}, final position error {g['mean_final_position_error_m']:.3f} m, safety rate "
+                  f"{g['success_rate']:.3f}, final position error {g['mean_final_position_error_m']:.3f} m, final "
+                  f"rotation error {g['mean_final_rotation_error_rad']:.3f} rad, safety rate "
                   f"{g['safety_rate']:.3f}", flush=True)
             if kind == "position":
                 print(f"[eval]   within {g['position_tolerance']} m at some step {g['position_reached_at_any_step_rate']:.3f}; "
                       f"success by the goal's bearing from the start (goals): "
                       f"{metrics.bearing_summary(g['position_success_by_goal_bearing'])}", flush=True)
     return runs, fit
+
+
+def goal_kinds(goal_cfg: Any) -> list[str]:
+    """``eval.goal.kinds`` (default position and pose), each one of :data:`GOAL_KINDS`, checked."""
+    from safe_skills.evaluation.goal_following import GOAL_KINDS
+
+    kinds = goal_cfg.get("kinds", None)
+    kinds = ["position", "pose"] if kinds is None else ([kinds] if isinstance(kinds, str) else list(kinds))
+    require(len(kinds) > 0 and all(k in GOAL_KINDS for k in kinds) and len(set(kinds)) == len(kinds),
+            "eval.goal.kinds", kinds, f"a non-empty list of distinct {', '.join(GOAL_KINDS)}")
+    return kinds
 
 
 def goal_to_skill_cfg(goal_cfg: Any) -> GoalToSkillCfg:

@@ -33,7 +33,7 @@ def print_eval_table(result: dict) -> None:
     print(f"coverage: {c['cells_3d']} cells ({c['cells_xy']} x-y) of {c['cell_size']} m over {c['num_skills']} skills")
     for g in result.get("goal_following_runs", [result["goal_following"]] if "goal_following" in result else []):
         kind = g.get("kind", "pose")
-        rate = g["position_success_rate"] if kind == "position" else g["pose_success_rate"]
+        rate = g.get("success_rate", g["position_success_rate"] if kind == "position" else g["pose_success_rate"])
         print(f"goal following ({kind} goals, {g.get('method', 'metra')}, re-planned every {g['replan_every']} steps): "
               f"success {rate:.3f}, final error {g['mean_final_position_error_m']:.3f} m (start "
               f"{g['mean_start_position_error_m']:.3f} m), "
