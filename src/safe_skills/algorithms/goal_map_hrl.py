@@ -31,7 +31,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from safe_skills.config_utils import ConfigError, from_mapping, require
 from safe_skills.evaluation.skill_outcomes import (BOX_FEATURES, POINT_FEATURES, GoalFeatures, PracticeGoals,
-                                                   learn_goal_to_skill)
+                                                   box_goal_scale, learn_goal_to_skill)
 from safe_skills.skills.goal_to_skill import GoalSkillSelector, GoalToSkillCfg, SkillOutcomeModel
 from safe_skills.tasks.box_tasks import BoxTask
 from safe_skills.tasks.goal_task import GoalTask
@@ -117,12 +117,8 @@ def task_goal_view(task: GoalTask, device: torch.device | str, rotation_weight: 
     divided by ``rotation_weight``), the testbed's reach on the point's x, y in units of its tolerance."""
     cfg = task.cfg
     if isinstance(task, BoxTask):
-        pos = float(cfg.position_tolerance) if task.name in ("position", "pose") else 0.0
-        rot = float(cfg.rotation_tolerance) if task.name in ("orientation", "pose") else 0.0
-        if task.name == "pose":
-            rot /= float(rotation_weight)
-        return TaskGoalView(BOX_FEATURES, torch.tensor([pos, pos, rot], device=device),
-                            lambda t: BOX_FEATURES.read(t.goal))
+        scale = box_goal_scale(task.name, cfg.position_tolerance, cfg.rotation_tolerance, rotation_weight, device)
+        return TaskGoalView(BOX_FEATURES, scale, lambda t: BOX_FEATURES.read(t.goal))
     if task.name == "reach":
         tol = float(cfg.tolerance)
         return TaskGoalView(POINT_FEATURES, torch.tensor([tol, tol], device=device),

@@ -117,7 +117,7 @@ def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
 def _evaluate_testbed(ckpt: SkillCheckpoint, cfg: DictConfig, device: str, out: Path) -> dict:
     """A point-mass checkpoint: safety of composed skills and coverage (``evaluation.testbed``), to eval.json."""
     from safe_skills.evaluation.goal_following import method_phrase
-    from safe_skills.evaluation.repertoire import goal_kinds, goal_to_skill_cfg
+    from safe_skills.evaluation.repertoire import goal_to_skill_cfg
     from safe_skills.evaluation.testbed import evaluate_testbed
 
     method = str(cfg.eval.goal.get("method", "metra"))

@@ -21,7 +21,7 @@ import torch
 
 from safe_skills.evaluation.metrics import success_by_bearing
 from safe_skills.evaluation.rollouts import run_skill_rollouts
-from safe_skills.evaluation.skill_outcomes import BOX_FEATURES, PracticeGoals
+from safe_skills.evaluation.skill_outcomes import BOX_FEATURES, PracticeGoals, box_goal_scale
 from safe_skills.skills.goal_to_skill import GoalSkillSelector
 from safe_skills.skills.skill_policy import FrozenSkills
 from safe_skills.tasks.box_tasks import BoxTask, TaskCfg
@@ -71,10 +71,7 @@ def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horiz
                            rotation_tolerance=float(goal_cfg.rotation_tolerance)), n, env.device, seed=seed)
     angular = BOX_FEATURES.angular_mask(env.device)
     rotation_weight = float((goal_cfg.get("learned") or {}).get("rotation_weight", 1.0))  # the learned map's pose cost
-    position_unit = 0.0 if kind == "orientation" else float(goal_cfg.position_tolerance)
-    yaw_unit = {"position": 0.0, "orientation": float(goal_cfg.rotation_tolerance),
-                "pose": float(goal_cfg.rotation_tolerance) / rotation_weight}[kind]
-    scale = torch.tensor([position_unit] * 2 + [yaw_unit], device=env.device)
+    scale = box_goal_scale(kind, goal_cfg.position_tolerance, goal_cfg.rotation_tolerance, rotation_weight, env.device)
     goals: list[torch.Tensor] = []  # [p_g, R_g], a 12-value box pose per world, drawn at the rollout's own reset
     in_use: list[torch.Tensor] = []
 

@@ -29,8 +29,9 @@ def evaluate_repertoire(env, skills: FrozenSkills, eval_cfg: Any, *, t_train: in
                         seed: int, label: str, out: Path, critic: SafetyCritic | None = None,
                         critic_gamma: float = 0.99, goal_horizon: int | None = None) -> dict:
     """Measure ``skills`` in ``env`` (episodes longer than ``horizon`` and than ``goal_horizon``, the goal
-    following's steps, null: ``horizon``) as ``eval_cfg`` (the ``eval`` section) says; the plots and the animation go to ``out``, their names to ``result["files"]``. With ``critic`` (the
-    run's Q_safe, discount ``critic_gamma``) also its calibration."""
+    following's steps, null: ``horizon``) as ``eval_cfg`` (the ``eval`` section) says; the plots and the
+    animation go to ``out``, their names to ``result["files"]``. With ``critic`` (the run's Q_safe, discount
+    ``critic_gamma``) also its calibration."""
     e = eval_cfg
     stochastic = bool(e.stochastic)
     ns = sorted(set(int(n) for n in e.steps_per_skill))
@@ -133,9 +134,8 @@ def _coverage(env, skills: FrozenSkills, e: Any, *, n_train: int, seed: int, sto
 def goal_following_runs(env, skills: FrozenSkills, goal_cfg: Any, *, n_train: int, horizon: int, seed: int,
                         stochastic: bool) -> tuple[list[dict], dict | None]:
     """Zero-shot goal following for every re-planning interval of ``goal_cfg.replan_every`` (null: n_train), on
-    position goals, then on pose goals; each for ``goal_cfg.horizon`` steps (null: ``horizon``; ``env``'s episodes
-    must be longer), the skill chosen
-    by ``goal_cfg.method``. For ``learned``, the forward model is first fitted on the skills' outcomes recorded in
+    each kind of goal of ``goal_cfg.kinds`` (:func:`goal_kinds`); each for ``goal_cfg.horizon`` steps (null:
+    ``horizon``; ``env``'s episodes must be longer), the skill chosen by ``goal_cfg.method``. For ``learned``, the forward model is first fitted on the skills' outcomes recorded in
     ``env`` (``goal_cfg.learned``); its fit report is returned beside the runs (else None)."""
     intervals = goal_cfg.replan_every
     intervals = [intervals] if intervals is None or isinstance(intervals, int) else list(intervals)
