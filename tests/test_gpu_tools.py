@@ -109,3 +109,18 @@ def test_fig7_collect_leaves_room_for_the_other_files_of_the_call(tmp_path):
                                    events_mb=20)
     assert "checkpoints not sent" in stdout and "saferl_c.pt" in stdout
     assert listed == ["hrl_a.pt", "hrl_b.pt", "saferl_d.pt"]
+
+
+def test_fig7_call_seconds_past_the_device_limit_are_cut_so_the_call_still_collects(tmp_path):
+    """A CALL_SECONDS at the device's 600 s limit would be killed before collecting (nothing comes back): the tool
+    cuts it to leave 15 s and says so; a value that is not a number of seconds is refused."""
+    work, out = tmp_path / "work", tmp_path / "out"
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "FIG7_WORK": str(work), "FIG7_CALL_LIMIT": "20"}
+    done = subprocess.run(["bash", str(TOOL.parent / "gpu_fig7.sh"), "more", str(out), "630"], capture_output=True,
+                          text=True, env=env, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert "CALL_SECONDS 630" in done.stderr and "using 5" in done.stderr
+    assert "CALL_SECONDS 630" in (out / "session.log").read_text()
+    bad = subprocess.run(["bash", str(TOOL.parent / "gpu_fig7.sh"), "more", str(out), "ten"], capture_output=True,
+                         text=True, env=env, timeout=60)
+    assert bad.returncode == 2 and "whole number of seconds" in bad.stderr

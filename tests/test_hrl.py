@@ -396,9 +396,16 @@ def test_hrl_on_the_testbed_with_a_slim_skills_checkpoint(tmp_path):
     assert done.returncode == 0, done.stderr
     payload = torch.load(slim, weights_only=True)
     assert "actor_state_dict" in payload and not any("optimizer" in k for k in payload)
-    assert "critic_state_dict" not in payload
+    assert "critic_state_dict" not in payload and "safety_critic_state_dict" in payload  # for eval's calibration
+    policy_only = tmp_path / "policy.pt"  # --keep policy: the committed form, without the safety critic
+    done = subprocess.run([sys.executable, str(tool), str(skills / "checkpoints" / "latest.pt"), str(policy_only),
+                           "--keep", "policy"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    payload = torch.load(policy_only, weights_only=True)
+    assert "actor_state_dict" in payload and "discriminator_state_dict" in payload
+    assert "safety_critic_state_dict" not in payload and policy_only.stat().st_size < slim.stat().st_size
     out = tmp_path / "hrl"
-    proc = run_cli("hrl", "env=pointmass", "task=reach", f"skills={slim}", "env.num_envs=32", "device=cpu",
+    proc = run_cli("hrl", "env=pointmass", "task=reach", f"skills={policy_only}", "env.num_envs=32", "device=cpu",
                    "train.max_iterations=3", "algo.num_steps_per_env=4", f"hydra.run.dir={out}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "episodes of T = 90 control steps (env.episode_length) = 9 skills of n = 10" in proc.stdout

@@ -7,7 +7,8 @@
 
 Fits the learned goal-to-skill map of ``safe-skills eval`` once (its defaults, ``conf/eval.yaml``'s
 ``eval.goal.learned``: prior skills recorded for the goal horizon, one practice round), or loads one this tool saved
-before (``--map``; written next to the checkpoint as ``<name>.goal_map.pt`` when not given and not there yet), then
+before (``--map``; written next to the checkpoint as ``<name>.goal_map.pt`` when not given and not there yet; or the
+map a `safe-skills hrl` checkpoint of ``algo.goal_map.use=residual|prior`` carries: the one fitted for that run), then
 follows the same position goals (or orientation or pose goals: ``--kind``; drawn as the eval draws them, ``--seed``) with each planner of ``--planners``:
 ``mean`` or ``closest`` (``eval.goal.learned.path_cost``), with ``:X`` the ``settle_within`` of X tolerances; for
 pose goals each with each ``--rotation-weights`` (``eval.goal.learned.rotation_weight``).
@@ -58,7 +59,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoint")
     parser.add_argument("--worlds", type=int, default=128)
-    parser.add_argument("--map", type=Path, default=None, help="a map this tool saved (default: next to the checkpoint)")
+    parser.add_argument("--map", type=Path, default=None, help="a map this tool saved (default: next to the checkpoint), or an HRL checkpoint with its map")
     parser.add_argument("--planners", nargs="+", default=["mean", "closest", "closest:1.0"])
     parser.add_argument("--replan-every", type=int, default=5)
     parser.add_argument("--horizon", type=int, default=250, help="control steps per goal (the HRL task's T)")
@@ -84,8 +85,10 @@ def main() -> None:
     skills = FrozenSkills(ckpt, args.device)
     map_path = args.map or Path(args.checkpoint).with_suffix(".goal_map.pt")
     if map_path.exists():
-        model = SkillOutcomeModel.from_state(torch.load(map_path, map_location=args.device, weights_only=True),
-                                             args.device)
+        state = torch.load(map_path, map_location=args.device, weights_only=True)
+        if "goal_map" in state:  # a `safe-skills hrl` checkpoint on the learned map: the map its prior used
+            state = state["goal_map"]
+        model = SkillOutcomeModel.from_state(state, args.device)
         print(f"map loaded from {map_path}", flush=True)
     else:
         practice = box_practice_goals(goal_cfg, env.num_envs, env.device, seed=args.seed + 7919)

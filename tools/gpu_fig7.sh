@@ -16,6 +16,7 @@
 #       cache an earlier call brought back (warp_cache.tgz), so that mujoco-warp is not compiled again (242 s on
 #       the H100 of 2026-12-16). Carry it in a call of its own (with the bundle's half it exceeds one transfer)
 #
+# CALL_SECONDS is cut to FIG7_CALL_LIMIT (600, the device's limit on one call) minus 15 s, which the collection needs.
 # EVAL_OVERRIDES adds Hydra overrides to the eval phase (e.g. "eval.goal.learned.batch_size=8192" for 4,096 worlds).
 # SKILL_OVERRIDES adds Hydra overrides to every skill run (e.g. "algo.discriminator.input_scale=1.0", the paper's metric, not the default since 2026-12-19).
 # SKILL_PLAN names a file of skill runs, one per line `NAME EXPERIMENT [OVERRIDES...]` (e.g. `sasd_t150 sasd_eps005
@@ -43,8 +44,20 @@ fi
 phase=${1:?skills|hrl|more|eval|restore-cache}; out=${2:?OUT}; call_seconds=${3:?CALL_SECONDS}
 here="$(cd "$(dirname "$0")/.." && pwd)"
 work=${FIG7_WORK:-/tmp/fig7}; skills=$work/skills; runs=$work/runs
-t0=$(date +%s); deadline=$(( t0 + call_seconds ))
+t0=$(date +%s)
 mkdir -p "$out" "$skills" "$runs" "$work/logs"
+# The device stops a call at its limit (600 s) and then sends nothing back: a CALL_SECONDS at or past it would lose
+# the call's whole collection (it did on 2026-12-22). FIG7_CALL_LIMIT names another limit (a machine of one's own).
+call_limit=${FIG7_CALL_LIMIT:-600}
+if ! [[ "$call_seconds" =~ ^[0-9]+$ ]] || [ "$call_seconds" -lt 1 ]; then
+  echo "[gpu_fig7] CALL_SECONDS must be a whole number of seconds > 0, got '$call_seconds'" >&2; exit 2
+fi
+if [ "$call_seconds" -gt $(( call_limit - 15 )) ]; then
+  echo "[gpu_fig7] CALL_SECONDS $call_seconds leaves no time to collect before the call's limit of $call_limit s:" \
+    "using $(( call_limit - 15 )) (FIG7_CALL_LIMIT sets the limit)" | tee -a "$out/session.log" >&2
+  call_seconds=$(( call_limit - 15 ))
+fi
+deadline=$(( t0 + call_seconds ))
 export PYTHONUNBUFFERED=1
 num_worlds=${NUM_WORLDS:-4096}; device=${DEVICE:-cuda}  # DEVICE=cpu NUM_WORLDS=16: a dry run here
 tag=gpu_fig7

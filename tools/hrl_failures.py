@@ -2,7 +2,8 @@
 """Where and why the episodes of a trained `safe-skills hrl` policy fail: the control step of each episode's first
 violation, the constraint, and the joint that was at its limit.
 
-    python tools/hrl_failures.py CHECKPOINT [--num-envs 256] [--device cpu] [--act mean|sample|prior] [--out F.json]
+    python tools/hrl_failures.py CHECKPOINT [--num-envs 256] [--device cpu] [--act mean|sample|prior] [--skills S.pt]
+                                 [--out F.json]
 
 CHECKPOINT is a `safe-skills hrl` checkpoint on frozen skills (its run config names the skills; run from the
 project root when that path is relative). One episode per world (T = the task's horizon) with the high-level
@@ -11,7 +12,12 @@ map's proposals alone (``prior``: omega's correction set to 0). Prints, and writ
 rates; how many episodes first fail before T_train (the skills' training horizon, ``env.episode_length`` of their
 run), between T_train and 2 T_train, and after; the constraints violated at the first failing step; for joint
 position failures, which joints were beyond the safety threshold; and the box's yaw turned (from its start) at the
-failing step, against that of the safe episodes at their end.
+failing step, against that of the safe episodes at their end; how many episodes were within the task's tolerance
+at the end of any control step (against the success rate, taken at the last one: the gap is what the policy lost by
+not holding the box there); and the success rate by the goal's size: the yaw to
+turn (|yaw_g - yaw_start|, in four bins of 45 degrees) and, for goals with a position, the distance to travel (in
+three bins of 5 cm). ``--skills`` names the skill checkpoint where the run's own path (often a GPU machine's /tmp)
+does not exist here.
 """
 
 from __future__ import annotations
@@ -50,6 +56,10 @@ class StepRecorder:
         self.start_yaw = box_yaw(env.get_observations()["policy"])
         self.yaw = torch.zeros(n, device=dev)
         self.episode_over = torch.zeros(n, dtype=torch.bool, device=dev)
+        self.task = None
+        """The downstream task (set by the caller): with it, ``ever_success`` marks the worlds whose box was within
+        the task's tolerance at the end of some control step of the first episode, not only at its last one."""
+        self.ever_success = torch.zeros(n, dtype=torch.bool, device=dev)
 
     def __getattr__(self, name):
         return getattr(self._env, name)
@@ -66,8 +76,35 @@ class StepRecorder:
         self.first_mask[new] = extras["constraint_mask"].long()[new]
         self.first_q[new] = nxt[new, 18:18 + self._env.num_actions]
         self.first_yaw[new] = turned[new]
+        if self.task is not None:
+            self.ever_success |= self.task.success(extras[f"next_{self._env.unwrapped.discovery_group}"]) & live
         self.episode_over |= dones.to(torch.bool)
         return obs, rewards, dones, extras
+
+
+def goal_sizes(env) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Per world, the yaw its goal asks the box to turn (rad, in [0, pi]) and the planar distance to its goal
+    position (m; None for orientation goals), from the state at the episode's start."""
+    from safe_skills.rotations import yaw_of
+
+    task = env.task
+    scene = env.env.get_observations()[env.env.unwrapped.discovery_group]
+    start_yaw = yaw_of(scene[:, 3:12].reshape(-1, 3, 3))
+    turn = (torch.remainder(yaw_of(task.goal_rotation) - start_yaw + math.pi, 2 * math.pi) - math.pi).abs()
+    offset = task.planar_offset(scene)
+    return turn, (offset.norm(dim=-1) if offset is not None else None)
+
+
+def binned_success(success: torch.Tensor, size: torch.Tensor, edges: tuple[float, ...]) -> dict[str, dict]:
+    """Success rate and episode count per bin ``[edges[i], edges[i+1])`` of ``size`` (the last bin closed)."""
+    out = {}
+    for i, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
+        last = i == len(edges) - 2
+        here = (size >= lo) & ((size <= hi) if last else (size < hi))
+        count = int(here.sum())
+        out[f"{lo:g}-{hi:g}"] = {"episodes": count,
+                                 "success_rate": float(success[here].float().mean()) if count else None}
+    return out
 
 
 def main() -> None:
@@ -78,6 +115,7 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--act", choices=("mean", "sample", "prior"), default="mean")
     parser.add_argument("--seed", type=int, default=1234)
+    parser.add_argument("--skills", default=None, help="the skills' checkpoint (default: the run config's)")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
 
@@ -94,6 +132,8 @@ def main() -> None:
         cfg.env.num_envs, cfg.device, cfg.seed = args.num_envs, args.device, args.seed
         cfg.resume = args.checkpoint
         cfg.log.summary_every = None
+        if args.skills:
+            cfg.skills = args.skills
     if OmegaConf.select(cfg, "env.name") != "ambidex_box":
         raise SystemExit(f"{args.checkpoint} is a run on env {OmegaConf.select(cfg, 'env.name')!r}: this tool reads "
                          f"AMBIDEX's joint positions and box rotation (env ambidex_box)")
@@ -108,7 +148,9 @@ def main() -> None:
         hrl.use_goal_map(cfg, runner, env, run_dir)
     elif args.act == "prior":
         raise SystemExit("--act prior needs a residual policy (algo.goal_map.use=residual)")
+    goal_turn, goal_travel = goal_sizes(env)
     recorder = StepRecorder(env.env)
+    recorder.task = env.task
     env.env = recorder
     actor = runner.alg.actor
     actor.eval()
@@ -134,11 +176,13 @@ def main() -> None:
     over = recorder.first_q[on_limit].abs() >= threshold - 1e-3  # q at the step's end; the kernel checks every substep
     by_joint = {joints[j]: int(over[:, j].sum()) for j in range(len(joints)) if int(over[:, j].sum())}
     steps = recorder.first_step[failed]
+    success = env.outcomes.success.bool()
     result = {
         "checkpoint": args.checkpoint, "act": args.act, "num_episodes": n, "horizon": recorder.steps,
         "t_train": t_train, "steps_per_skill": env.steps_per_skill,
         "safety_rate": 1.0 - float(failed.float().mean()),
         "success_rate": float(log["Task/success_rate"]),
+        "success_at_any_step_rate": float(recorder.ever_success.float().mean()),
         "first_failure": {"before_t_train": int((steps <= t_train).sum()),
                           "t_train_to_2t_train": int(((steps > t_train) & (steps <= 2 * t_train)).sum()),
                           "after_2t_train": int((steps > 2 * t_train).sum())},
@@ -147,6 +191,9 @@ def main() -> None:
         "joints_past_threshold_at_first_failure": by_joint,  # joint-position failures only, q at the step's end
         "abs_yaw_turned_at_failure_rad": float(recorder.first_yaw[failed].abs().mean()) if failed.any() else None,
         "abs_yaw_turned_safe_end_rad": float(recorder.yaw[~failed].abs().mean()) if (~failed).any() else None,
+        "success_by_goal_turn_deg": binned_success(success, goal_turn.rad2deg(), (0, 45, 90, 135, 180)),
+        "success_by_goal_travel_cm": (binned_success(success, 100 * goal_travel, (0, 5, 10, 15, 22))
+                                      if goal_travel is not None else None),
     }
     print(json.dumps(result, indent=1))
     if args.out:

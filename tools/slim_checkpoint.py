@@ -2,12 +2,14 @@
 """Write a smaller copy of a safe-skills checkpoint, to bring it back from a GPU machine or to commit it.
 
     python tools/slim_checkpoint.py IN.pt OUT.pt --keep skills      # what `hrl` and `eval` need of a repertoire
+    python tools/slim_checkpoint.py IN.pt OUT.pt --keep policy      # `skills` without the safety critic (to commit)
     python tools/slim_checkpoint.py IN.pt OUT.pt --keep resume      # everything but the optimiser states
 
 ``skills`` keeps the skill policy and the discriminator (phi) with their normalisers, the safety critic (for the
 eval's calibration), the run config, the model settings and the fingerprint (about 5 MB at the default sizes, from
 28 MB): `safe-skills hrl skills=OUT.pt` and
-`safe-skills eval checkpoint=OUT.pt` read it; `resume=` does not. ``resume`` keeps every network and lambda
+`safe-skills eval checkpoint=OUT.pt` read it; `resume=` does not. ``policy`` drops the safety critic too (about 1.7 MB):
+`hrl` reads it, and `eval` runs without its calibration figure. ``resume`` keeps every network and lambda
 but drops the optimiser states (a resume from it restarts Adam's moments). Reads with ``weights_only=True``.
 """
 
@@ -24,12 +26,13 @@ SKILL_KEYS = ("actor_state_dict", "discriminator_state_dict", "run_config", "mod
 
 
 def slim(payload: dict, keep: str) -> dict:
-    """The entries of ``payload`` that ``keep`` (``skills`` or ``resume``) says to keep."""
-    if keep == "skills":
+    """The entries of ``payload`` that ``keep`` (``skills``, ``policy`` or ``resume``) says to keep."""
+    if keep in ("skills", "policy"):
         missing = [k for k in SKILL_KEYS[:5] if k not in payload]
         if missing:
             raise SystemExit(f"not a `safe-skills train` checkpoint: it lacks {missing}")
-        return {k: payload[k] for k in SKILL_KEYS if k in payload}
+        keys = SKILL_KEYS if keep == "skills" else SKILL_KEYS[:-1]
+        return {k: payload[k] for k in keys if k in payload}
     return {k: v for k, v in payload.items() if "optimizer" not in k}
 
 
@@ -37,7 +40,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("source", type=Path)
     parser.add_argument("target", type=Path)
-    parser.add_argument("--keep", choices=("skills", "resume"), default="skills")
+    parser.add_argument("--keep", choices=("skills", "policy", "resume"), default="skills")
     args = parser.parse_args()
     if not args.source.is_file():
         raise SystemExit(f"no checkpoint at {args.source}")
