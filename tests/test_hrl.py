@@ -310,6 +310,15 @@ def test_hrl_failures_tool_accounts_for_every_failing_episode(skill_checkpoint, 
     assert len(steps) == round((1.0 - result["safety_rate"]) * 8)
     assert all(1 <= s <= 30 for s in steps) and sum(result["first_failure"].values()) == len(steps)
     assert sum(result["constraints_at_first_failure"].values()) >= len(steps)
+    bins = result["success_by_goal_turn_deg"]  # orientation goals: yaw bins, no travel bins
+    assert sum(b["episodes"] for b in bins.values()) == 8 and result["success_by_goal_travel_cm"] is None
+    binned = sum(b["success_rate"] * b["episodes"] for b in bins.values() if b["episodes"]) / 8
+    assert binned == pytest.approx(result["success_rate"], abs=1e-6)  # each world ran exactly one episode
+    assert result["success_at_any_step_rate"] >= result["success_rate"]  # the last step is one of the steps
+    done = subprocess.run([sys.executable, str(root / "tools" / "hrl_failures.py"), str(out / "checkpoints" / "latest.pt"),
+                           "--num-envs", "4", "--skills", str(tmp_path / "missing.pt")], capture_output=True,
+                          text=True, cwd=root)
+    assert done.returncode != 0 and "missing.pt" in done.stderr  # --skills is the path the run loads
     done = subprocess.run([sys.executable, str(root / "tools" / "hrl_failures.py"), str(out / "checkpoints" / "latest.pt"),
                            "--act", "prior"], capture_output=True, text=True, cwd=root)
     assert done.returncode != 0 and "--act prior needs a residual policy" in done.stderr

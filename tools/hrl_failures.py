@@ -123,10 +123,13 @@ def main() -> None:
 
     from safe_skills.commands import hrl
     from safe_skills.envs.safety.registry import CONSTRAINTS
-    from safe_skills.runners.checkpoints import load_checkpoint
+    from safe_skills.runners.checkpoints import CheckpointError, load_checkpoint
     from safe_skills.skills.skill_policy import read_skill_checkpoint
 
-    ckpt = load_checkpoint(args.checkpoint, map_location="cpu")
+    try:
+        ckpt = load_checkpoint(args.checkpoint, map_location="cpu")
+    except CheckpointError as error:
+        raise SystemExit(f"hrl_failures: {error}") from None
     cfg = OmegaConf.create(ckpt["run_config"])
     with open_dict(cfg):
         cfg.env.num_envs, cfg.device, cfg.seed = args.num_envs, args.device, args.seed
@@ -139,7 +142,11 @@ def main() -> None:
                          f"AMBIDEX's joint positions and box rotation (env ambidex_box)")
     if cfg.algo.get("name") != "hrl":
         raise SystemExit(f"{args.checkpoint} is not a checkpoint of `safe-skills hrl` on skills (algo {cfg.algo.name})")
-    t_train = int(read_skill_checkpoint(cfg.skills).run_config["env"]["episode_length"])
+    try:
+        t_train = int(read_skill_checkpoint(cfg.skills).run_config["env"]["episode_length"])
+    except CheckpointError as error:
+        hint = "" if args.skills else " (the run's own skills: name the repertoire here with --skills PATH)"
+        raise SystemExit(f"hrl_failures: {error}{hint}") from None
     run_dir = Path(tempfile.mkdtemp(prefix="hrl_failures_"))
     runner, env, _ = hrl.build(cfg, run_dir)
     runner.load(args.checkpoint)
