@@ -16,7 +16,7 @@ failing step, against that of the safe episodes at their end; how many episodes 
 at the end of any control step (against the success rate, taken at the last one: the gap is what the policy lost by
 not holding the box there); and the success rate by the goal's size: the yaw to
 turn (|yaw_g - yaw_start|, in four bins of 45 degrees) and, for goals with a position, the distance to travel (in
-three bins of 5 cm). ``--skills`` names the skill checkpoint where the run's own path (often a GPU machine's /tmp)
+four bins: 5 cm wide, the last to 22 cm, past the corner of the +-15 cm square). ``--skills`` names the skill checkpoint where the run's own path (often a GPU machine's /tmp)
 does not exist here.
 """
 
@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import tempfile
 from pathlib import Path
@@ -33,6 +32,8 @@ import torch
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "src"))
+
+from safe_skills.rotations import wrap_angle, yaw_of  # noqa: E402
 
 
 def box_yaw(state: torch.Tensor) -> torch.Tensor:
@@ -45,7 +46,7 @@ class StepRecorder:
     first control step at which ``extras['unsafe']`` was set, with its constraint mask and the joint positions
     (normalised, at the end of that control step), over each world's first episode only."""
 
-    def __init__(self, env) -> None:
+    def __init__(self, env, task=None) -> None:
         self._env = env
         n, dev = env.num_envs, env.device
         self.steps = 0
@@ -56,9 +57,10 @@ class StepRecorder:
         self.start_yaw = box_yaw(env.get_observations()["policy"])
         self.yaw = torch.zeros(n, device=dev)
         self.episode_over = torch.zeros(n, dtype=torch.bool, device=dev)
-        self.task = None
-        """The downstream task (set by the caller): with it, ``ever_success`` marks the worlds whose box was within
-        the task's tolerance at the end of some control step of the first episode, not only at its last one."""
+        self.task = task
+        """The downstream task: with it, ``ever_success`` marks the worlds whose box was within the task's tolerance
+        at the end of some control step of the first episode, not only at its last one."""
+        self.next_scene_key = f"next_{env.unwrapped.discovery_group}"
         self.ever_success = torch.zeros(n, dtype=torch.bool, device=dev)
 
     def __getattr__(self, name):
@@ -69,7 +71,7 @@ class StepRecorder:
         self.steps += 1
         nxt = extras["next_state"]
         live = ~self.episode_over
-        turned = torch.remainder(box_yaw(nxt) - self.start_yaw + math.pi, 2 * math.pi) - math.pi
+        turned = wrap_angle(box_yaw(nxt) - self.start_yaw)
         self.yaw = torch.where(live, turned, self.yaw)
         new = (extras["unsafe"] > 0) & (self.first_step < 0) & live
         self.first_step[new] = self.steps
@@ -77,7 +79,7 @@ class StepRecorder:
         self.first_q[new] = nxt[new, 18:18 + self._env.num_actions]
         self.first_yaw[new] = turned[new]
         if self.task is not None:
-            self.ever_success |= self.task.success(extras[f"next_{self._env.unwrapped.discovery_group}"]) & live
+            self.ever_success |= self.task.success(extras[self.next_scene_key]) & live
         self.episode_over |= dones.to(torch.bool)
         return obs, rewards, dones, extras
 
@@ -85,12 +87,10 @@ class StepRecorder:
 def goal_sizes(env) -> tuple[torch.Tensor, torch.Tensor | None]:
     """Per world, the yaw its goal asks the box to turn (rad, in [0, pi]) and the planar distance to its goal
     position (m; None for orientation goals), from the state at the episode's start."""
-    from safe_skills.rotations import yaw_of
-
     task = env.task
     scene = env.env.get_observations()[env.env.unwrapped.discovery_group]
     start_yaw = yaw_of(scene[:, 3:12].reshape(-1, 3, 3))
-    turn = (torch.remainder(yaw_of(task.goal_rotation) - start_yaw + math.pi, 2 * math.pi) - math.pi).abs()
+    turn = wrap_angle(yaw_of(task.goal_rotation) - start_yaw).abs()
     offset = task.planar_offset(scene)
     return turn, (offset.norm(dim=-1) if offset is not None else None)
 
@@ -156,8 +156,7 @@ def main() -> None:
     elif args.act == "prior":
         raise SystemExit("--act prior needs a residual policy (algo.goal_map.use=residual)")
     goal_turn, goal_travel = goal_sizes(env)
-    recorder = StepRecorder(env.env)
-    recorder.task = env.task
+    recorder = StepRecorder(env.env, env.task)
     env.env = recorder
     actor = runner.alg.actor
     actor.eval()

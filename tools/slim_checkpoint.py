@@ -21,17 +21,19 @@ from pathlib import Path
 
 import torch
 
-SKILL_KEYS = ("actor_state_dict", "discriminator_state_dict", "run_config", "model_cfg", "fingerprint", "iter", "infos",
-              "safety_critic_state_dict")  # the critic: for `safe-skills eval`'s calibration (not for hrl)
+POLICY_KEYS = ("actor_state_dict", "discriminator_state_dict", "run_config", "model_cfg", "fingerprint", "iter",
+               "infos")  # what `safe-skills hrl` reads of a repertoire
+REQUIRED_KEYS = POLICY_KEYS[:5]
+SKILL_KEYS = (*POLICY_KEYS, "safety_critic_state_dict")  # the critic: for `safe-skills eval`'s calibration
 
 
 def slim(payload: dict, keep: str) -> dict:
     """The entries of ``payload`` that ``keep`` (``skills``, ``policy`` or ``resume``) says to keep."""
     if keep in ("skills", "policy"):
-        missing = [k for k in SKILL_KEYS[:5] if k not in payload]
+        missing = [k for k in REQUIRED_KEYS if k not in payload]
         if missing:
             raise SystemExit(f"not a `safe-skills train` checkpoint: it lacks {missing}")
-        keys = SKILL_KEYS if keep == "skills" else SKILL_KEYS[:-1]
+        keys = SKILL_KEYS if keep == "skills" else POLICY_KEYS
         return {k: payload[k] for k in keys if k in payload}
     return {k: v for k, v in payload.items() if "optimizer" not in k}
 

@@ -83,8 +83,12 @@ def goal_following(env, skills: FrozenSkills, goal_cfg: Any, *, seed: int, horiz
 
     def metra(box_pose: torch.Tensor, state: torch.Tensor, switch: torch.Tensor) -> torch.Tensor:
         goal = goal_of(box_pose)
-        target = {"pose": goal, "position": torch.cat([goal[:, :3], box_pose[:, 3:]], dim=-1),
-                  "orientation": torch.cat([box_pose[:, :3], goal[:, 3:]], dim=-1)}[kind]
+        if kind == "position":  # the box's own rotation
+            target = torch.cat([goal[:, :3], box_pose[:, 3:]], dim=-1)
+        elif kind == "orientation":  # the box's own position
+            target = torch.cat([box_pose[:, :3], goal[:, 3:]], dim=-1)
+        else:
+            target = goal
         return skills.goal_skill(box_pose, target)
 
     def learned(box_pose: torch.Tensor, state: torch.Tensor, switch: torch.Tensor) -> torch.Tensor:

@@ -51,10 +51,11 @@ def box_goal_scale(kind: str, position_tolerance: float, rotation_tolerance: flo
     """(3,) the unit of each of :data:`BOX_FEATURES`' errors (x, y, yaw) in the map's cost for a box goal of ``kind``
     (0: not counted): position goals x, y in position tolerances, orientation goals the yaw in rotation tolerances,
     pose goals both, the yaw's unit divided by ``rotation_weight``."""
-    pos = float(position_tolerance) if kind in ("position", "pose") else 0.0
-    rot = {"position": 0.0, "orientation": float(rotation_tolerance),
-           "pose": float(rotation_tolerance) / float(rotation_weight)}[kind]
+    pos, rot = float(position_tolerance), float(rotation_tolerance)
+    pos, rot = {"position": (pos, 0.0), "orientation": (0.0, rot), "pose": (pos, rot / float(rotation_weight))}[kind]
     return torch.tensor([pos, pos, rot], device=device)
+
+
 POINT_FEATURES = GoalFeatures("position", point_goal_features, (False, False))
 
 
