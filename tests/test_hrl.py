@@ -215,6 +215,68 @@ def test_hierarchical_env_holds_z_for_n_steps_and_sums_rewards(skill_checkpoint)
     assert "Task/success_rate" in extras["log"] and "Safety/safety_rate" in extras["log"]
 
 
+def test_hierarchical_env_holds_the_robot_still_where_the_goal_is_reached(skill_checkpoint):
+    """task.hold_within: a world within the tolerance at a skill boundary runs no skill: its low-level action is
+    the env's hold action (equilibrium = the joint positions at the hold's start), kept while it stays within, and
+    the robot stops; the others run their skills; a torque env refuses the option."""
+    import warp as wp
+    from conftest import make_env
+    from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
+    from safe_skills.tasks.task_env import HierarchicalSkillEnv
+
+    env = make_env(num_envs=3)
+    skills = FrozenSkills(read_skill_checkpoint(skill_checkpoint), "cpu")
+    task = BoxTask(TaskCfg(name="position"), 3, "cpu")
+    hrl = HierarchicalSkillEnv(env, skills, task, steps_per_skill=4, hold_within=0.5)
+    applied, original_step = [], env.step
+
+    def recording_step(actions):
+        applied.append(actions.clone())
+        return original_step(actions)
+
+    env.step = recording_step
+    action = torch.tensor([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    far = lambda box: box[:, :3] + torch.tensor([0.15, 0.0, 0.0])  # noqa: E731
+    box = env.get_observations()["box_pose"]
+    task.set_goals(far(box), box[:, 3:].reshape(3, 3, 3))
+    for _ in range(3):  # every world runs its skill: the arms move
+        hrl.step(action)
+    assert (torch.stack(applied).abs().amax(dim=-1) > 1e-3).all()
+    # world 1 reaches its goal: from the next boundary on it holds the posture it has there
+    box = env.get_observations()["box_pose"]
+    task.set_goals(torch.stack([far(box)[0], box[1, :3], far(box)[2]]), box[:, 3:].reshape(3, 3, 3))
+    expected = env.hold_actions()[1].clone()
+    applied.clear()
+    _, _, _, extras = hrl.step(action)
+    assert math.isclose(float(extras["log"]["Task/held_share"]), 1 / 3, rel_tol=1e-6)
+    for _ in range(5):
+        hrl.step(action)
+    steps = torch.stack(applied)  # (24, 3 worlds, 14)
+    assert torch.equal(steps[:, 1], expected.expand(24, -1))  # one hold action, kept over the boundaries
+    assert not torch.equal(steps[0, 0], steps[-1, 0])  # world 0 still runs its skill
+    # ... and world 1's robot stays where the hold began (within 5 % of each joint's half-range)
+    assert (env.hold_actions()[1] - expected).abs().max() < 0.05
+    # the hold action's equilibrium is the joint position: q_home + a * target_range * half_range
+    home = torch.as_tensor(env.home_pose, dtype=torch.float32)
+    half = 0.5 * env.cfg.action.target_range * torch.as_tensor(env.spec.upper - env.spec.lower, dtype=torch.float32)
+    start = env.layout.robot_q_start
+    q = wp.to_torch(env._views["joint_q"])[:, start: start + 14]
+    assert torch.allclose(home + env.hold_actions() * half, q.clamp(home - half, home + half), atol=1e-5)
+    # a tolerance of 0.5: a goal 0.6 tolerances away is not held (position tolerance 5 cm: 3 cm off)
+    task.set_goals(box[:, :3] + torch.tensor([0.03, 0.0, 0.0]), box[:, 3:].reshape(3, 3, 3))
+    assert not task.success(box, 0.5).any() and task.success(box).all()
+    with pytest.raises(ValueError, match="hold_within"):
+        HierarchicalSkillEnv(make_env(num_envs=2, action="torque"), skills, BoxTask(TaskCfg(name="position"), 2, "cpu"),
+                             steps_per_skill=4, hold_within=0.5)
+
+
+def test_hold_within_outside_0_1_is_a_config_error():
+    with pytest.raises(ConfigError, match="task.hold_within"):
+        TaskCfg(name="orientation", hold_within=1.5)
+    with pytest.raises(ConfigError, match="task.hold_within"):
+        TaskCfg(name="orientation", hold_within=float("nan"))
+
+
 def test_hrl_training_leaves_the_skill_policy_unchanged(skill_checkpoint, tmp_path):
     from hydra import compose, initialize_config_dir
 

@@ -3,7 +3,7 @@
 violation, the constraint, and the joint that was at its limit.
 
     python tools/hrl_failures.py CHECKPOINT [--num-envs 256] [--device cpu] [--act mean|sample|prior] [--skills S.pt]
-                                 [--out F.json]
+                                 [--override KEY=VALUE ...] [--out F.json]
 
 CHECKPOINT is a `safe-skills hrl` checkpoint on frozen skills (its run config names the skills; run from the
 project root when that path is relative). One episode per world (T = the task's horizon) with the high-level
@@ -17,7 +17,8 @@ at the end of any control step (against the success rate, taken at the last one:
 not holding the box there); and the success rate by the goal's size: the yaw to
 turn (|yaw_g - yaw_start|, in four bins of 45 degrees) and, for goals with a position, the distance to travel (in
 four bins: 5 cm wide, the last to 22 cm, past the corner of the +-15 cm square). ``--skills`` names the skill checkpoint where the run's own path (often a GPU machine's /tmp)
-does not exist here.
+does not exist here. ``--override`` changes a setting of the run's config for this rollout (a downstream set-up
+choice such as ``task.hold_within=0.5``; the checkpoint's networks and map are kept).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import tempfile
 from pathlib import Path
 
 import torch
+import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "src"))
@@ -116,6 +118,8 @@ def main() -> None:
     parser.add_argument("--act", choices=("mean", "sample", "prior"), default="mean")
     parser.add_argument("--seed", type=int, default=1234)
     parser.add_argument("--skills", default=None, help="the skills' checkpoint (default: the run config's)")
+    parser.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
+                        help="change a setting of the run's config (e.g. task.hold_within=0.5); repeatable")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
 
@@ -137,6 +141,11 @@ def main() -> None:
         cfg.log.summary_every = None
         if args.skills:
             cfg.skills = args.skills
+        for item in args.override:
+            key, sep, value = item.partition("=")
+            if not sep or not key:
+                raise SystemExit(f"hrl_failures: --override {item!r}: expected KEY=VALUE")
+            OmegaConf.update(cfg, key, yaml.safe_load(value), merge=False)
     if OmegaConf.select(cfg, "env.name") != "ambidex_box":
         raise SystemExit(f"{args.checkpoint} is a run on env {OmegaConf.select(cfg, 'env.name')!r}: this tool reads "
                          f"AMBIDEX's joint positions and box rotation (env ambidex_box)")
@@ -184,7 +193,7 @@ def main() -> None:
     steps = recorder.first_step[failed]
     success = env.outcomes.success.bool()
     result = {
-        "checkpoint": args.checkpoint, "act": args.act, "num_episodes": n, "horizon": recorder.steps,
+        "checkpoint": args.checkpoint, "act": args.act, "overrides": args.override, "num_episodes": n, "horizon": recorder.steps,
         "t_train": t_train, "steps_per_skill": env.steps_per_skill,
         "safety_rate": 1.0 - float(failed.float().mean()),
         "success_rate": float(log["Task/success_rate"]),

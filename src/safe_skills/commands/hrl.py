@@ -124,6 +124,9 @@ def build(cfg: DictConfig, run_dir: Path):
     algo = OmegaConf.to_container(cfg.algo, resolve=True)
     name = algo.pop("name", None)
     task_cfg = task_settings(cfg.task, env_name(cfg))
+    if name != "hrl" and task_cfg.hold_within > 0:
+        raise ConfigError(f"task.hold_within={task_cfg.hold_within} holds the robot at skill boundaries: only HRL has "
+                          f"them (algo=hrl); the flat SafeRL policy acts every control step: set it to 0")
     seed_everything(cfg.seed)
     verbose = bool(OmegaConf.select(cfg, "log.verbose", default=False))
     device = resolve_device(cfg.device, verbose)
@@ -149,7 +152,7 @@ def build(cfg: DictConfig, run_dir: Path):
         goal_map = map_cfg.use
         env = HierarchicalSkillEnv(base_env, skills, task, n, reward_scale=float(algo.pop("reward_scale")),
                                    stochastic_skills=bool(algo.pop("stochastic_skills")),
-                                   proposals=goal_map == "residual")
+                                   proposals=goal_map == "residual", hold_within=float(task_cfg.hold_within))
         algorithm = {"class_name": "PPO", **algo.pop("ppo")}
         if goal_map == "residual":  # PPO with the KL of omega to the map (algo.goal_map.kl_coef)
             algorithm.update({"class_name": "safe_skills.algorithms.residual_ppo:ResidualPPO",
@@ -175,6 +178,9 @@ def build(cfg: DictConfig, run_dir: Path):
     horizon = base_env.max_episode_length
     source = "task.episode_length" if task_cfg.episode_length is not None else "env.episode_length"
     skills_per_episode = f" = {horizon / n:g} skills of n = {n}" if name == "hrl" else ""
+    if name == "hrl" and task_cfg.hold_within > 0:
+        skills_per_episode += (f", holding the robot's posture at skill boundaries within {task_cfg.hold_within:g} "
+                               f"of the tolerance (task.hold_within)")
     print(f"[hrl] task {task_cfg.name}: {what}; {base_env.num_envs} worlds on {device} ({threads_note(threads)}); "
           f"episodes of T = {horizon} "
           f"control steps ({source}){skills_per_episode}; reward {task_cfg.reward}, goal observation "

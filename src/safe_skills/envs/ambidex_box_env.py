@@ -234,6 +234,26 @@ class AmbidexBoxEnv(WarpVecEnv):
             "joint_velocity_limit": self.spec.velocity_limit.tolist(),
         }
 
+    @property
+    def can_hold(self) -> bool:
+        """True when :meth:`hold_actions` exists for this action law (the impedance law, either reference)."""
+        return self.cfg.action.type == "impedance"
+
+    def hold_actions(self) -> torch.Tensor:
+        """(N, 14) the actions whose equilibrium is each world's present joint position: held, they keep the robot
+        where it is (its weight is compensated; the damping stops it). With ``target_reference`` home that is
+        a = (q - q_home) / (target_range half_range), clamped to [-1, 1]; with ``current`` it is a = 0."""
+        if not self.can_hold:
+            raise ValueError(f"env.action.type={self.cfg.action.type}: only the impedance law has a hold action")
+        n = self.num_envs
+        if self.cfg.action.target_reference == "current":
+            return torch.zeros(n, self.num_actions, device=self._torch_device)
+        start = self.layout.robot_q_start
+        q = wp.to_torch(self._views["joint_q"])[:, start: start + self.num_actions]
+        home = wp.to_torch(self._home_q).view(1, -1)
+        half_range = wp.to_torch(self._target_half_range).view(1, -1)
+        return ((q - home) / half_range).clamp(-1.0, 1.0)
+
     def describe_actions(self) -> dict:
         """What the env does with an action a (one entry per joint): the action law and its constants, as this
         env applies them (JSON-ready)."""

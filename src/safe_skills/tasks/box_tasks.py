@@ -130,9 +130,9 @@ class BoxTask(GoalTask):
             return d
         return self.cfg.position_weight * d + self.cfg.rotation_weight * theta
 
-    def success(self, box_pose: torch.Tensor) -> torch.Tensor:
-        """Bool per world: within the task's tolerance(s)."""
+    def success(self, box_pose: torch.Tensor, margin: float = 1.0) -> torch.Tensor:
+        """Bool per world: within the task's tolerance(s), each scaled by ``margin``."""
         e = self.errors(box_pose)
-        pos_ok = e["position_error"] < self.cfg.position_tolerance
-        rot_ok = e["rotation_error"] < self.cfg.rotation_tolerance
+        pos_ok = e["position_error"] < margin * self.cfg.position_tolerance
+        rot_ok = e["rotation_error"] < margin * self.cfg.rotation_tolerance
         return {"orientation": rot_ok, "position": pos_ok, "pose": pos_ok & rot_ok}[self.name]

@@ -10,11 +10,14 @@ point-mass testbed: what the skills were made to change). Its settings shared by
   ``progress`` (how much closer the step came: d(s_t, g) - d(s_{t+1}, g); summed over a skill it is the
   distance the skill gained; the same optimum, a denser signal);
 - ``goal_observation``: what the task policy sees of the goal: ``absolute`` (the goal itself, the paper's
-  omega(z|s,g)), ``relative`` (the error from the current state to the goal) or ``both``.
+  omega(z|s,g)), ``relative`` (the error from the current state to the goal) or ``both``;
+- ``hold_within``: HRL only: where the scene is within this fraction of the tolerance at a skill boundary, the
+  robot holds its present posture for the next n steps instead of running a skill (0: off).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -38,6 +41,11 @@ class GoalTaskCfg:
     """``distance``: -d(s_{t+1}, g) per control step (paper IV-C); ``progress``: d(s_t, g) - d(s_{t+1}, g)."""
     goal_observation: str = "absolute"
     """``absolute``: the goal; ``relative``: the error from the state to the goal; ``both``: the two."""
+    hold_within: float = 0.0
+    """HRL: at a skill boundary, a world whose scene is within this fraction of the success tolerance(s) runs no
+    skill for the next n control steps: the robot holds its present posture (the impedance law's equilibrium set
+    to the joint positions), whatever the task policy chose. No skill of SD or SASD stands still, so without it a
+    goal once reached is passed through (0: off, the paper's set-up)."""
 
     def __post_init__(self) -> None:
         require(self.episode_length is None or 1 <= self.episode_length <= 100000, "task.episode_length",
@@ -47,6 +55,8 @@ class GoalTaskCfg:
         require(self.reward in REWARDS, "task.reward", self.reward, " or ".join(REWARDS))
         require(self.goal_observation in GOAL_OBSERVATIONS, "task.goal_observation", self.goal_observation,
                 ", ".join(GOAL_OBSERVATIONS))
+        require(math.isfinite(self.hold_within) and 0.0 <= self.hold_within <= 1.0, "task.hold_within",
+                self.hold_within, "a fraction of the tolerance in [0, 1] (0: off)")
 
 
 class GoalTask:
@@ -95,8 +105,8 @@ class GoalTask:
         """The task's distance to the goal (N,), >= 0 and 0 at the goal; the reward is built from it."""
         raise NotImplementedError
 
-    def success(self, scene: torch.Tensor) -> torch.Tensor:
-        """Bool per world: within the task's tolerance(s)."""
+    def success(self, scene: torch.Tensor, margin: float = 1.0) -> torch.Tensor:
+        """Bool per world: within the task's tolerance(s), each scaled by ``margin`` (1: the task's success)."""
         raise NotImplementedError
 
     def planar_offset(self, scene: torch.Tensor) -> torch.Tensor | None:

@@ -71,6 +71,6 @@ class PointReachTask(GoalTask):
         """||p - p_g||."""
         return (position - self.goal).norm(dim=-1)
 
-    def success(self, position: torch.Tensor) -> torch.Tensor:
-        """Bool per world: within ``tolerance`` of the goal."""
-        return self.distance(position) < self.cfg.tolerance
+    def success(self, position: torch.Tensor, margin: float = 1.0) -> torch.Tensor:
+        """Bool per world: within ``margin`` times ``tolerance`` of the goal."""
+        return self.distance(position) < margin * self.cfg.tolerance

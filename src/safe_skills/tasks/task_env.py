@@ -165,12 +165,23 @@ class HierarchicalSkillEnv(VecEnvWrapper):
     With ``proposals`` the policy's observation ends with a proposed skill z_p (d values) and an action corrects it,
     z = normalise(z_p + a): the proposals come from :attr:`skill_prior` (an object with ``propose(env_obs, task,
     in_use)``, e.g. the learned goal-to-skill map), zero until one is set.
+
+    With ``hold_within`` > 0, a world whose scene is within that fraction of the task's tolerance at the start of a
+    high-level step runs no skill during it: the robot holds the posture it has at the first such boundary (the
+    env's ``hold_actions``, whose equilibrium is the present joint position), and keeps that hold over the next
+    boundaries for as long as it stays within. The share of held worlds is logged as ``Task/held_share``.
     """
 
     def __init__(self, env, skills: FrozenSkills, task: GoalTask, steps_per_skill: int,
-                 reward_scale: float = 1.0, stochastic_skills: bool = False, proposals: bool = False) -> None:
+                 reward_scale: float = 1.0, stochastic_skills: bool = False, proposals: bool = False,
+                 hold_within: float = 0.0) -> None:
         if steps_per_skill < 1 or steps_per_skill > env.max_episode_length:
             raise ValueError(f"steps_per_skill={steps_per_skill} must be in [1, T={env.max_episode_length}]")
+        if not (0.0 <= hold_within <= 1.0):
+            raise ValueError(f"hold_within={hold_within!r}: expected a fraction of the tolerance in [0, 1]")
+        if hold_within > 0 and not getattr(env.unwrapped, "can_hold", False):
+            raise ValueError("task.hold_within > 0 needs an env with an action that holds the robot still "
+                             "(AMBIDEX with env.action.type=impedance); this env has none")
         super().__init__(env, num_actions=skills.skill_dim,
                          max_episode_length=-(-env.max_episode_length // int(steps_per_skill)))
         self.skills, self.task = skills, task
@@ -185,6 +196,11 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         self.skill_prior = None
         self._proposal = torch.zeros(self.num_envs, skills.skill_dim, device=dev)
         self._in_use: torch.Tensor | None = None
+        self.hold_within = float(hold_within)
+        self._hold_action = torch.zeros(self.num_envs, env.num_actions, device=dev)
+        """The low-level action of each held world (its posture when the hold began)."""
+        self._was_held = torch.zeros(self.num_envs, dtype=torch.bool, device=dev)
+        self._held_share = torch.zeros((), device=dev)
         self._obs = self._compose(env.get_observations())
 
     def set_skill_prior(self, prior) -> None:
@@ -217,8 +233,10 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         self._state.redraw(env_obs[self._state.group], mask)
         if mask is None:
             self.episode_length_buf.zero_()
+            self._was_held.zero_()
         else:
             self.episode_length_buf.masked_fill_(mask, 0)
+            self._was_held.masked_fill_(mask, False)
 
     def step(self, actions: torch.Tensor):
         """Hold z = a / ||a|| (with proposals: normalise(z_p + a)) for n control steps of the frozen skill policy;
@@ -234,9 +252,18 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         timed_out = torch.zeros(self.num_envs, dtype=torch.bool, device=dev)
         env_obs = self.env.get_observations()
         group = self._state.group
+        held = None
+        if self.hold_within > 0:  # worlds at their goal hold their posture for this high-level step
+            held = self.task.success(env_obs[group], self.hold_within)
+            starting = held & ~self._was_held
+            self._hold_action = torch.where(starting.unsqueeze(-1), self.env.unwrapped.hold_actions(),
+                                            self._hold_action)
+            self._held_share = held.float().mean()
         extras: dict = {}
         for _ in range(self.steps_per_skill):
             low_action = self.skills.act(env_obs["policy"], z, stochastic=self.stochastic_skills)
+            if held is not None:
+                low_action = torch.where((held & ~ended).unsqueeze(-1), self._hold_action, low_action)
             env_obs, _, dones, extras = self.env.step(low_action)
             done = dones.to(torch.bool)
             live = ~ended
@@ -247,8 +274,12 @@ class HierarchicalSkillEnv(VecEnvWrapper):
             ended |= done
         self.episode_length_buf += 1
         self.episode_length_buf.masked_fill_(ended, 0)
+        if held is not None:
+            self._was_held = held & ~ended
         self._obs = self._compose(env_obs)
         log = {**extras.get("log", {}), **self.outcomes.log(),
                "Task/step_reward": -distance_sum.mean() / self.steps_per_skill}
+        if held is not None:
+            log["Task/held_share"] = self._held_share
         out_extras = {"time_outs": timed_out, "log": log}
         return self._obs, total * self.reward_scale, ended, out_extras
