@@ -405,6 +405,10 @@ def test_hrl_bad_input(skill_checkpoint, tmp_path):
     proc = run_cli("hrl", "task=push", f"skills={skill_checkpoint}", *SHORT, f"hydra.run.dir={tmp_path / 'b'}",
                    cwd=tmp_path)
     assert proc.returncode != 0 and "push" in proc.stderr and "orientation" in proc.stderr
+    # the hold acts at skill boundaries: the flat SafeRL policy has none, so it refuses the key rather than ignore it
+    proc = run_cli("hrl", "task=position", "algo=saferl", *SHORT, "task.hold_within=0.5",
+                   f"hydra.run.dir={tmp_path / 'e'}", cwd=tmp_path)
+    assert proc.returncode == 2 and "task.hold_within=0.5" in proc.stderr and "algo=hrl" in proc.stderr
     # an HRL checkpoint is not a skills checkpoint
     run_dir = tmp_path / "c"
     proc = run_cli("hrl", "task=position", "algo=saferl", *SHORT, "algo.num_steps_per_env=4",
