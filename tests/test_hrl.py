@@ -245,7 +245,7 @@ def test_hierarchical_env_holds_the_robot_still_where_the_goal_is_reached(skill_
     # world 1 reaches its goal: from the next boundary on it holds the posture it has there
     box = env.get_observations()["box_pose"]
     task.set_goals(torch.stack([far(box)[0], box[1, :3], far(box)[2]]), box[:, 3:].reshape(3, 3, 3))
-    expected = env.hold_actions()[1].clone()
+    expected = env.hold_anchor()[1].clone()
     applied.clear()
     _, _, _, extras = hrl.step(action)
     assert math.isclose(float(extras["log"]["Task/held_share"]), 1 / 3, rel_tol=1e-6)
@@ -255,13 +255,13 @@ def test_hierarchical_env_holds_the_robot_still_where_the_goal_is_reached(skill_
     assert torch.equal(steps[:, 1], expected.expand(24, -1))  # one hold action, kept over the boundaries
     assert not torch.equal(steps[0, 0], steps[-1, 0])  # world 0 still runs its skill
     # ... and world 1's robot stays where the hold began (within 5 % of each joint's half-range)
-    assert (env.hold_actions()[1] - expected).abs().max() < 0.05
+    assert (env.hold_anchor()[1] - expected).abs().max() < 0.05
     # the hold action's equilibrium is the joint position: q_home + a * target_range * half_range
     home = torch.as_tensor(env.home_pose, dtype=torch.float32)
     half = 0.5 * env.cfg.action.target_range * torch.as_tensor(env.spec.upper - env.spec.lower, dtype=torch.float32)
     start = env.layout.robot_q_start
     q = wp.to_torch(env._views["joint_q"])[:, start: start + 14]
-    assert torch.allclose(home + env.hold_actions() * half, q.clamp(home - half, home + half), atol=1e-5)
+    assert torch.allclose(home + env.hold_anchor() * half, q.clamp(home - half, home + half), atol=1e-5)
     # a tolerance of 0.5: a goal 0.6 tolerances away is not held (position tolerance 5 cm: 3 cm off)
     task.set_goals(box[:, :3] + torch.tensor([0.03, 0.0, 0.0]), box[:, 3:].reshape(3, 3, 3))
     assert not task.success(box, 0.5).any() and task.success(box).all()

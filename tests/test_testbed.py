@@ -36,6 +36,24 @@ def test_full_force_reaches_the_top_speed_and_leaves_the_disk():
     assert extras["unsafe"].tolist() == [1.0, 0.0]
 
 
+def test_the_hold_brakes_the_point_and_brings_it_back_to_its_anchor():
+    """HRL's task.hold_within on the testbed: a PD law on the position where the hold began stops a moving point
+    and returns it there, without breaking the speed limit."""
+    env = make_pointmass(num_envs=2)
+    with torch.inference_mode():
+        for _ in range(6):  # world 0 at 0.35 m/s along x (below the 0.4 limit), world 1 at rest
+            obs, _, _, extras = env.step(torch.tensor([[1.0, 0.0], [0.0, 0.0]]))
+        assert 0.3 < float(obs["policy"][0, 2]) < 0.4 and extras["unsafe"].sum() == 0
+        anchor = env.hold_anchor()
+        farthest = 0.0
+        for _ in range(30):
+            obs, _, _, extras = env.step(env.hold_actions(anchor))
+            farthest = max(farthest, float((obs["policy"][0, :2] - anchor[0]).norm()))
+            assert extras["unsafe"].sum() == 0
+    assert 0.02 < farthest < 0.15  # it overshoots while it brakes at full force (v^2 / 2a < 6 cm)
+    assert (obs["policy"][:, :2] - anchor).norm(dim=-1).max() < 0.01 and obs["policy"][:, 2:].abs().max() < 0.02
+
+
 def test_resets_start_at_rest_inside_the_reset_disk_and_episodes_time_out():
     env = make_pointmass(num_envs=256, episode_length=5)
     obs = env.get_observations()

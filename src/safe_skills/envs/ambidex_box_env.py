@@ -236,12 +236,12 @@ class AmbidexBoxEnv(WarpVecEnv):
 
     @property
     def can_hold(self) -> bool:
-        """True when :meth:`hold_actions` exists for this action law (the impedance law, either reference)."""
+        """True when :meth:`hold_anchor` and :meth:`hold_actions` exist for this action law (the impedance law)."""
         return self.cfg.action.type == "impedance"
 
-    def hold_actions(self) -> torch.Tensor:
-        """(N, 14) the actions whose equilibrium is each world's present joint position: held, they keep the robot
-        where it is (its weight is compensated; the damping stops it). With ``target_reference`` home that is
+    def hold_anchor(self) -> torch.Tensor:
+        """(N, 14) what a hold that starts now keeps: the actions whose equilibrium is each world's present joint
+        position (the robot's weight is compensated; the damping stops it). With ``target_reference`` home that is
         a = (q - q_home) / (target_range half_range), clamped to [-1, 1]; with ``current`` it is a = 0."""
         if not self.can_hold:
             raise ValueError(f"env.action.type={self.cfg.action.type}: only the impedance law has a hold action")
@@ -253,6 +253,10 @@ class AmbidexBoxEnv(WarpVecEnv):
         home = wp.to_torch(self._home_q).view(1, -1)
         half_range = wp.to_torch(self._target_half_range).view(1, -1)
         return ((q - home) / half_range).clamp(-1.0, 1.0)
+
+    def hold_actions(self, anchor: torch.Tensor) -> torch.Tensor:
+        """(N, 14) this control step's action of a hold anchored at ``anchor``: the anchor itself (a posture target)."""
+        return anchor
 
     def describe_actions(self) -> dict:
         """What the env does with an action a (one entry per joint): the action law and its constants, as this

@@ -167,9 +167,10 @@ class HierarchicalSkillEnv(VecEnvWrapper):
     in_use)``, e.g. the learned goal-to-skill map), zero until one is set.
 
     With ``hold_within`` > 0, a world whose scene is within that fraction of the task's tolerance at the start of a
-    high-level step runs no skill during it: the robot holds the posture it has at the first such boundary (the
-    env's ``hold_actions``, whose equilibrium is the present joint position), and keeps that hold over the next
-    boundaries for as long as it stays within. The share of held worlds is logged as ``Task/held_share``.
+    high-level step runs no skill during it: the env holds it where it is at the first such boundary (the env's
+    ``hold_anchor``, e.g. AMBIDEX's posture, and at every control step ``hold_actions(anchor)``: there the posture
+    target, on the point mass a PD law on the anchor's position), and keeps that hold over the next boundaries for
+    as long as it stays within. The share of held worlds is logged as ``Task/held_share``.
     """
 
     def __init__(self, env, skills: FrozenSkills, task: GoalTask, steps_per_skill: int,
@@ -181,7 +182,7 @@ class HierarchicalSkillEnv(VecEnvWrapper):
             raise ValueError(f"hold_within={hold_within!r}: expected a fraction of the tolerance in [0, 1]")
         if hold_within > 0 and not getattr(env.unwrapped, "can_hold", False):
             raise ValueError("task.hold_within > 0 needs an env with an action that holds the robot still "
-                             "(AMBIDEX with env.action.type=impedance); this env has none")
+                             "(AMBIDEX with env.action.type=impedance, or the point mass); this env has none")
         super().__init__(env, num_actions=skills.skill_dim,
                          max_episode_length=-(-env.max_episode_length // int(steps_per_skill)))
         self.skills, self.task = skills, task
@@ -197,8 +198,8 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         self._proposal = torch.zeros(self.num_envs, skills.skill_dim, device=dev)
         self._in_use: torch.Tensor | None = None
         self.hold_within = float(hold_within)
-        self._hold_action = torch.zeros(self.num_envs, env.num_actions, device=dev)
-        """The low-level action of each held world (its posture when the hold began)."""
+        self._hold_anchor: torch.Tensor | None = None
+        """What each held world's hold keeps (the env's ``hold_anchor`` when the hold began)."""
         self._was_held = torch.zeros(self.num_envs, dtype=torch.bool, device=dev)
         self._held_share = torch.zeros((), device=dev)
         self._obs = self._compose(env.get_observations())
@@ -256,14 +257,16 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         if self.hold_within > 0:  # worlds at their goal hold their posture for this high-level step
             held = self.task.success(env_obs[group], self.hold_within)
             starting = held & ~self._was_held
-            self._hold_action = torch.where(starting.unsqueeze(-1), self.env.unwrapped.hold_actions(),
-                                            self._hold_action)
+            now = self.env.unwrapped.hold_anchor()
+            anchor = now if self._hold_anchor is None else self._hold_anchor
+            self._hold_anchor = torch.where(starting.unsqueeze(-1), now, anchor)
             self._held_share = held.float().mean()
         extras: dict = {}
         for _ in range(self.steps_per_skill):
             low_action = self.skills.act(env_obs["policy"], z, stochastic=self.stochastic_skills)
             if held is not None:
-                low_action = torch.where((held & ~ended).unsqueeze(-1), self._hold_action, low_action)
+                hold = self.env.unwrapped.hold_actions(self._hold_anchor)
+                low_action = torch.where((held & ~ended).unsqueeze(-1), hold, low_action)
             env_obs, _, dones, extras = self.env.step(low_action)
             done = dones.to(torch.bool)
             live = ~ended

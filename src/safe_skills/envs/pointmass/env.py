@@ -97,6 +97,25 @@ class PointMassEnv(WarpVecEnv):
         return {"names": ["x", "y", "vx", "vy"],
                 "meaning": "position (m) relative to the centre of the safe disk, then velocity (m/s)"}
 
+    can_hold = True
+    """The point mass has a hold: a PD law on the position where it began (:meth:`hold_actions`)."""
+    HOLD_STIFFNESS = 20.0
+    """k_p of the hold's PD law (per m): 5 cm from its anchor the point is pushed back at full force."""
+
+    def hold_anchor(self) -> torch.Tensor:
+        """(N, 2) each world's present position: where a hold that starts now keeps the point."""
+        return wp.to_torch(self._position).clone()
+
+    def hold_actions(self, anchor: torch.Tensor) -> torch.Tensor:
+        """(N, 2) the hold's action now: a = clamp(k_p (anchor - p) - k_d v, -1, 1), a PD law whose closed loop
+        (dv/dt = force_gain a - damping v) is critically damped at sqrt(force_gain k_p) rad/s; it brakes the point
+        at full force and brings it back to ``anchor``."""
+        c = self.cfg
+        k_p = self.HOLD_STIFFNESS
+        k_d = max(0.0, (2.0 * (c.force_gain * k_p) ** 0.5 - c.damping) / c.force_gain)
+        p, v = wp.to_torch(self._position), wp.to_torch(self._velocity)
+        return (k_p * (anchor - p) - k_d * v).clamp(-1.0, 1.0)
+
     def describe_actions(self) -> dict:
         """What the env does with an action a = (ax, ay): the force law and its constants (JSON-ready)."""
         c = self.cfg
