@@ -239,6 +239,16 @@ class HierarchicalSkillEnv(VecEnvWrapper):
             self.episode_length_buf.masked_fill_(mask, 0)
             self._was_held.masked_fill_(mask, False)
 
+    def _holds(self, scene: torch.Tensor) -> torch.Tensor:
+        """(N,) bool, the worlds that hold during this high-level step (within ``hold_within`` of their goal); a hold
+        that starts now is anchored where the world is, one that goes on keeps its anchor."""
+        held = self.task.success(scene, self.hold_within)
+        now = self.env.unwrapped.hold_anchor()
+        anchor = now if self._hold_anchor is None else self._hold_anchor
+        self._hold_anchor = torch.where((held & ~self._was_held).unsqueeze(-1), now, anchor)
+        self._held_share = held.float().mean()
+        return held
+
     def step(self, actions: torch.Tensor):
         """Hold z = a / ||a|| (with proposals: normalise(z_p + a)) for n control steps of the frozen skill policy;
         sum the task rewards."""
@@ -253,14 +263,7 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         timed_out = torch.zeros(self.num_envs, dtype=torch.bool, device=dev)
         env_obs = self.env.get_observations()
         group = self._state.group
-        held = None
-        if self.hold_within > 0:  # worlds at their goal hold their posture for this high-level step
-            held = self.task.success(env_obs[group], self.hold_within)
-            starting = held & ~self._was_held
-            now = self.env.unwrapped.hold_anchor()
-            anchor = now if self._hold_anchor is None else self._hold_anchor
-            self._hold_anchor = torch.where(starting.unsqueeze(-1), now, anchor)
-            self._held_share = held.float().mean()
+        held = self._holds(env_obs[group]) if self.hold_within > 0 else None
         extras: dict = {}
         for _ in range(self.steps_per_skill):
             low_action = self.skills.act(env_obs["policy"], z, stochastic=self.stochastic_skills)
