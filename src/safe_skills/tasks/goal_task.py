@@ -44,8 +44,8 @@ class GoalTaskCfg:
     hold_within: float = 0.0
     """HRL: at a skill boundary, a world whose scene is within this fraction of the success tolerance(s) runs no
     skill for the next n control steps: the env holds it where it is (AMBIDEX: the impedance law's equilibrium set
-    to the joint positions; the point mass: a PD law on its position), whatever the task policy chose. No skill of SD or SASD stands still, so without it a
-    goal once reached is passed through (0: off, the paper's set-up)."""
+    to the joint positions; the point mass: a PD law on its position), whatever the task policy chose. No skill of
+    SD or SASD stands still, so without it a goal once reached is passed through (0: off, the paper's set-up)."""
 
     def __post_init__(self) -> None:
         require(self.episode_length is None or 1 <= self.episode_length <= 100000, "task.episode_length",
