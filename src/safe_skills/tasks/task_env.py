@@ -201,7 +201,6 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         self._hold_anchor: torch.Tensor | None = None
         """What each held world's hold keeps (the env's ``hold_anchor`` when the hold began)."""
         self._was_held = torch.zeros(self.num_envs, dtype=torch.bool, device=dev)
-        self._held_share = torch.zeros((), device=dev)
         self._obs = self._compose(env.get_observations())
 
     def set_skill_prior(self, prior) -> None:
@@ -246,7 +245,6 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         now = self.env.unwrapped.hold_anchor()
         anchor = now if self._hold_anchor is None else self._hold_anchor
         self._hold_anchor = torch.where((held & ~self._was_held).unsqueeze(-1), now, anchor)
-        self._held_share = held.float().mean()
         return held
 
     def step(self, actions: torch.Tensor):
@@ -286,6 +284,6 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         log = {**extras.get("log", {}), **self.outcomes.log(),
                "Task/step_reward": -distance_sum.mean() / self.steps_per_skill}
         if held is not None:
-            log["Task/held_share"] = self._held_share
+            log["Task/held_share"] = held.float().mean()
         out_extras = {"time_outs": timed_out, "log": log}
         return self._obs, total * self.reward_scale, ended, out_extras
