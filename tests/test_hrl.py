@@ -277,6 +277,31 @@ def test_hold_within_outside_0_1_is_a_config_error():
         TaskCfg(name="orientation", hold_within=float("nan"))
 
 
+def test_hold_within_null_is_the_methods_default():
+    """task.hold_within: null (the default) holds at 1.0 tolerance for HRL on impedance skills, not for SafeRL or
+    for raw-torque skills (no hold action); an explicit hold either cannot do is refused, naming the key."""
+    from hydra import compose, initialize_config_dir
+
+    from safe_skills.commands.hrl import with_hold_within
+    from safe_skills.paths import config_dir
+
+    def composed(*overrides):
+        with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+            return compose("hrl", overrides=[*SHORT, *overrides])
+
+    hrl = composed("task=orientation")
+    assert hrl.task.hold_within is None
+    assert with_hold_within(hrl).task.hold_within == 1.0 and hrl.task.hold_within is None  # a copy, not in place
+    assert with_hold_within(composed("task=position", "algo=saferl")).task.hold_within == 0.0
+    assert with_hold_within(composed("task=pose", "env.action.type=torque")).task.hold_within == 0.0
+    assert with_hold_within(composed("task=pose", "task.hold_within=0.5")).task.hold_within == 0.5
+    assert with_hold_within(composed("task=pose", "task.hold_within=0")).task.hold_within == 0.0
+    with pytest.raises(ConfigError, match="task.hold_within=0.5.*torque"):
+        with_hold_within(composed("task=pose", "env.action.type=torque", "task.hold_within=0.5"))
+    with pytest.raises(ConfigError, match="task.hold_within"):
+        with_hold_within(composed("task=pose", "task.hold_within=yes"))
+
+
 def test_hrl_training_leaves_the_skill_policy_unchanged(skill_checkpoint, tmp_path):
     from hydra import compose, initialize_config_dir
 
@@ -295,6 +320,7 @@ def test_hrl_training_leaves_the_skill_policy_unchanged(skill_checkpoint, tmp_pa
     assert not any(p.requires_grad for p in skills.parameters())
     # while the task policy did change
     assert runner.completed_iterations == 2
+    assert runner.run_config["task"]["hold_within"] == 1.0  # null resolved: the value a resume compares against
 
 
 def test_hrl_applies_the_skills_actions_as_their_training_did(skill_checkpoint, tmp_path, capsys):
@@ -372,6 +398,9 @@ def test_hrl_failures_tool_accounts_for_every_failing_episode(skill_checkpoint, 
     assert len(steps) == round((1.0 - result["safety_rate"]) * 8)
     assert all(1 <= s <= 30 for s in steps) and sum(result["first_failure"].values()) == len(steps)
     assert sum(result["constraints_at_first_failure"].values()) >= len(steps)
+    # each failing episode is counted once by where in its skill it failed and by whether the robot was held
+    assert sum(result["first_failure_step_within_skill"].values()) == len(steps)
+    assert sum(result["first_failure_hold"].values()) == len(steps)
     bins = result["success_by_goal_turn_deg"]  # orientation goals: yaw bins, no travel bins
     assert sum(b["episodes"] for b in bins.values()) == 8 and result["success_by_goal_travel_cm"] is None
     binned = sum(b["success_rate"] * b["episodes"] for b in bins.values() if b["episodes"]) / 8

@@ -127,7 +127,7 @@ def main() -> None:
 
     from safe_skills.commands import hrl
     from safe_skills.envs.safety.registry import CONSTRAINTS
-    from safe_skills.runners.checkpoints import CheckpointError, load_checkpoint
+    from safe_skills.runners.checkpoints import KEYS_ADDED_LATER, CheckpointError, load_checkpoint
     from safe_skills.skills.skill_policy import read_skill_checkpoint
 
     try:
@@ -136,6 +136,8 @@ def main() -> None:
         raise SystemExit(f"hrl_failures: {error}") from None
     cfg = OmegaConf.create(ckpt["run_config"])
     with open_dict(cfg):
+        if OmegaConf.select(cfg, "task.hold_within", default=None) is None:  # a run from before the key: no hold
+            cfg.task.hold_within = KEYS_ADDED_LATER["task.hold_within"]
         cfg.env.num_envs, cfg.device, cfg.seed = args.num_envs, args.device, args.seed
         cfg.resume = args.checkpoint
         cfg.log.summary_every = None
@@ -172,14 +174,26 @@ def main() -> None:
     obs = env.get_observations()
     env.outcomes.clear()
     high_steps = env.max_episode_length
+    n = env.num_envs
+    holding = env.hold_within > 0
+    # per world, at its first failure: was the robot held in that high-level step, or in the one before it?
+    held_at_failure = torch.zeros(n, dtype=torch.bool, device=env.device)
+    released_at_failure = torch.zeros(n, dtype=torch.bool, device=env.device)
+    held_before = torch.zeros(n, dtype=torch.bool, device=env.device)
     with torch.inference_mode():
         for _ in range(high_steps):
             if args.act == "prior":
                 action = torch.zeros(env.num_envs, env.num_actions, device=env.device)
             else:
                 action = actor(obs, stochastic_output=args.act == "sample")
+            failed_before = recorder.first_step >= 0
+            scene = recorder.get_observations()[recorder.unwrapped.discovery_group]
+            held_now = env.task.success(scene, env.hold_within) if holding else torch.zeros_like(held_before)
             obs, _, _, _ = env.step(action)
-    n = env.num_envs
+            new = (recorder.first_step >= 0) & ~failed_before
+            held_at_failure |= new & held_now
+            released_at_failure |= new & held_before & ~held_now
+            held_before = held_now
     failed = recorder.first_step >= 0
     log = env.outcomes.log()
     names = list(CONSTRAINTS)
@@ -202,6 +216,11 @@ def main() -> None:
                           "t_train_to_2t_train": int(((steps > t_train) & (steps <= 2 * t_train)).sum()),
                           "after_2t_train": int((steps > 2 * t_train).sum())},
         "first_failure_steps": sorted(int(s) for s in steps),
+        "first_failure_step_within_skill": {  # control step k of the n of its high-level step (0: right after a switch)
+            str(k): int(((steps - 1) % env.steps_per_skill == k).sum()) for k in range(env.steps_per_skill)},
+        "first_failure_hold": {"while_held": int(held_at_failure.sum()),  # hold_within > 0: where the robot was
+                               "first_skill_after_a_hold": int(released_at_failure.sum()),
+                               "other": int((failed & ~held_at_failure & ~released_at_failure).sum())},
         "constraints_at_first_failure": by_constraint,
         "joints_past_threshold_at_first_failure": by_joint,  # joint-position failures only, q at the step's end
         "abs_yaw_turned_at_failure_rad": float(recorder.first_yaw[failed].abs().mean()) if failed.any() else None,

@@ -50,6 +50,34 @@ def with_skill_control(cfg: DictConfig, run_config: dict) -> tuple[DictConfig, l
     return cfg, changes
 
 
+def with_hold_within(cfg: DictConfig) -> DictConfig:
+    """``cfg`` with ``task.hold_within`` decided: where it is null, the method's default
+    (:func:`~safe_skills.tasks.goal_task.hold_within_for`: 1.0 for HRL on skills whose action law can hold the robot
+    still, 0 for SafeRL and for raw-torque skills), so that the run's config, its checkpoints and a resume's
+    comparison all name the value the run uses. An explicit hold that the method or the action law cannot do is a
+    :class:`ConfigError`. Call it on a config that has the skills' action law (:func:`with_skill_control`)."""
+    from safe_skills.envs.factory import env_can_hold
+    from safe_skills.tasks.goal_task import hold_within_for
+    from safe_skills.tasks.registry import task_settings
+
+    hrl = cfg.algo.get("name") == "hrl"
+    value = task_settings(cfg.task, env_name(cfg)).hold_within  # checked: null or a number in [0, 1]
+    if value is not None and value > 0:
+        if not hrl:
+            raise ConfigError(f"task.hold_within={value} holds the robot at skill boundaries: only HRL has them "
+                              f"(algo=hrl); the flat SafeRL policy acts every control step: set it to 0 (or null)")
+        if not env_can_hold(cfg):
+            raise ConfigError(f"task.hold_within={value}: env.action.type={OmegaConf.select(cfg, 'env.action.type')} "
+                              f"(the skills' action law) has no action that holds the robot still: only the "
+                              f"impedance law has; set task.hold_within=0")
+        return cfg
+    if value is None:
+        cfg = cfg.copy()
+        with open_dict(cfg):
+            cfg.task.hold_within = hold_within_for(None, hrl and env_can_hold(cfg))
+    return cfg
+
+
 def validate(cfg: DictConfig) -> list[str]:
     """Every check that needs no simulator (run before the run directory is made, and by :func:`run`).
     Returns the settings that differ from the resume checkpoint's where ``resume_allow_changes`` lets them."""
@@ -83,6 +111,7 @@ def validate(cfg: DictConfig) -> list[str]:
 
         goal_map_settings(cfg.algo.get("goal_map"))
         cfg, _ = with_skill_control(cfg, read_skill_checkpoint(cfg.skills).run_config)
+    cfg = with_hold_within(cfg)
     if not cfg.resume:
         return []
     return resume_differences(cfg, RESUME_SECTIONS, ("env.num_envs",), "the environment, the task or the learner")
@@ -121,12 +150,10 @@ def build(cfg: DictConfig, run_dir: Path):
         cfg, control_changes = with_skill_control(cfg, ckpt.run_config)
         if control_changes:
             print("[hrl] the skills' action law, from their checkpoint: " + "; ".join(control_changes), flush=True)
+    cfg = with_hold_within(cfg)
     algo = OmegaConf.to_container(cfg.algo, resolve=True)
     name = algo.pop("name", None)
     task_cfg = task_settings(cfg.task, env_name(cfg))
-    if name != "hrl" and task_cfg.hold_within > 0:
-        raise ConfigError(f"task.hold_within={task_cfg.hold_within} holds the robot at skill boundaries: only HRL has "
-                          f"them (algo=hrl); the flat SafeRL policy acts every control step: set it to 0")
     seed_everything(cfg.seed)
     verbose = bool(OmegaConf.select(cfg, "log.verbose", default=False))
     device = resolve_device(cfg.device, verbose)
@@ -181,6 +208,9 @@ def build(cfg: DictConfig, run_dir: Path):
     if name == "hrl" and task_cfg.hold_within > 0:
         skills_per_episode += (f", holding the robot's posture at skill boundaries within {task_cfg.hold_within:g} "
                                f"of the tolerance (task.hold_within)")
+    elif name == "hrl":
+        why = "task.hold_within=0" if getattr(base_env.unwrapped, "can_hold", False) else "raw torque has no hold action"
+        skills_per_episode += f", no hold at the goal ({why})"
     print(f"[hrl] task {task_cfg.name}: {what}; {base_env.num_envs} worlds on {device} ({threads_note(threads)}); "
           f"episodes of T = {horizon} "
           f"control steps ({source}){skills_per_episode}; reward {task_cfg.reward}, goal observation "

@@ -41,6 +41,15 @@ def check_env_config(cfg: DictConfig):
     return env_configs(cfg)[0]
 
 
+def env_can_hold(cfg: DictConfig) -> bool:
+    """Whether the env ``cfg`` describes has an action that holds the robot still (HRL's ``task.hold_within``),
+    decided without a simulator as the envs' ``can_hold`` decides it: the point mass always (a PD law on its
+    position), AMBIDEX with the joint-impedance law (its equilibrium set to the joint positions), not raw torque."""
+    if env_name(cfg) == "pointmass":
+        return True
+    return check_env_config(cfg).action.type == "impedance"
+
+
 def env_name(cfg: DictConfig) -> str:
     """Which scene ``cfg.env`` describes (``env.name``): the AMBIDEX box scene or the point-mass testbed."""
     name = cfg.env.get("name", "ambidex_box")
