@@ -102,6 +102,8 @@ def test_sasd_skills_are_safe_and_compose_safely_where_sd_skills_do_not(tmp_path
     iteration, success 0.46 in the last fifth; on SD's: safety 0.02, success 0.87. Zero-shot (z re-planned every
     step): SASD success 0.49, safety 1.000; SD success 1.00, safety 0.18. Which repertoire reaches goals faster
     depends on the repertoire (tools/benchmark_downstream.py at 1024 worlds: SASD 0.90, SD 0.77); safety does not.
+    Those figures are without the hold at the goal; the test runs HRL's default (task.hold_within null: 1.0 since
+    2026-12-22) and passed with it (2026-12-22).
     """
     import sys
     from pathlib import Path

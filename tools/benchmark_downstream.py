@@ -13,7 +13,8 @@ table (tools/summarize_hrl_runs.py) and the curves (tools/plot_training_curves.p
     python tools/benchmark_downstream.py --hrl-override task.steps_per_skill=5   # a set-up choice to compare
 
 The known answer: HRL on SASD's skills reaches most goals and is safe in every episode; on SD's skills it is
-unsafe; SafeRL from scratch is unsafe while it learns (docs/results.md has the measured table).
+unsafe; SafeRL from scratch is unsafe while it learns (docs/results.md has the measured tables: without the hold,
+`--hrl-override task.hold_within=0`, the default before 2026-12-22, and with it).
 """
 
 from __future__ import annotations

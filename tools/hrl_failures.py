@@ -126,6 +126,7 @@ def main() -> None:
     from omegaconf import OmegaConf, open_dict
 
     from safe_skills.commands import hrl
+    from safe_skills.config_utils import ConfigError
     from safe_skills.envs.safety.registry import CONSTRAINTS
     from safe_skills.runners.checkpoints import KEYS_ADDED_LATER, CheckpointError, load_checkpoint
     from safe_skills.skills.skill_policy import read_skill_checkpoint
@@ -159,7 +160,10 @@ def main() -> None:
         hint = "" if args.skills else " (the run's own skills: name the repertoire here with --skills PATH)"
         raise SystemExit(f"hrl_failures: {error}{hint}") from None
     run_dir = Path(tempfile.mkdtemp(prefix="hrl_failures_"))
-    runner, env, _ = hrl.build(cfg, run_dir)
+    try:
+        runner, env, _ = hrl.build(cfg, run_dir)
+    except ConfigError as error:  # e.g. --override task.hold_within=0.5 on raw-torque skills
+        raise SystemExit(f"hrl_failures: {error}") from None
     runner.load(args.checkpoint)
     residual = (cfg.algo.get("goal_map") or {}).get("use", "none") == "residual"
     if residual:

@@ -9,4 +9,4 @@ episode_length: null          # horizon T in control steps (null: env.episode_le
 steps_per_skill: 10           # HRL: n, control steps a chosen skill is held (1 s; null: the skills' n_train, 3 s)
 reward: distance              # distance: -d(s', g) per control step (the paper's); progress: d(s, g) - d(s', g)
 goal_observation: absolute    # absolute: the goal; relative: goal minus position; both
-hold_within: null             # HRL: within this fraction of the tolerance at a skill boundary, hold the point where it is (a PD law) instead of a skill (0: off; null: 1.0 for HRL, 0 for SafeRL)
+hold_within: null             # HRL: within this fraction of the tolerance at a skill boundary, hold the point where it is (a PD law) instead of a skill (0: off; null: 1.0 for HRL, 0 for SafeRL and raw-torque skills)
