@@ -11,7 +11,8 @@ from safe_skills.config_utils import require
 from safe_skills.paths import shown_path  # noqa: F401  (re-exported: the commands import it from here)
 from safe_skills.runners.progress import format_duration
 
-CHECKPOINT_CONTENTS = "networks and their optimiser states for resume, lambda, normalisers, run config"
+CHECKPOINT_CONTENTS = "networks and their optimiser states for resume, {lam}normalisers, run config"
+"""What a checkpoint holds; ``{lam}`` is "lambda, " where the algorithm has one (SASD, SD, SafeRL; not HRL)."""
 
 
 def check_log_settings(cfg: DictConfig) -> None:
@@ -97,7 +98,8 @@ def finished(tag: str, runner, run_dir: Path, short_run_hint: str | None = None,
     latest = run_dir / "checkpoints" / "latest.pt"
     if latest.is_file():
         size = latest.stat().st_size / 1e6
-        print(f"{tag} checkpoint: {shown_path(latest)} ({size:.0f} MB: {CHECKPOINT_CONTENTS})")
+        lam = "lambda, " if hasattr(getattr(runner, "alg", None), "safety") else ""
+        print(f"{tag} checkpoint: {shown_path(latest)} ({size:.0f} MB: {CHECKPOINT_CONTENTS.format(lam=lam)})")
     commands = next_commands if next_commands is not None else [
         f"safe-skills eval checkpoint={shown_path(latest)}",
         f"tensorboard --logdir {shown_path(run_dir)}",
