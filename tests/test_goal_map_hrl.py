@@ -266,3 +266,46 @@ def test_hrl_residual_on_the_map_saves_it_and_resumes_with_it(testbed_skills, tm
                     "algo.num_steps_per_env=2", "train.max_iterations=2", "resume_allow_changes=true",
                     f"resume={out / 'checkpoints' / 'latest.pt'}", f"hydra.run.dir={tmp_path / 'plain'}", cwd=tmp_path)
     assert plain.returncode != 0 and "goal_map" in plain.stderr and "Traceback" not in plain.stderr
+
+
+def test_hold_check_step_holds_from_the_control_step_the_goal_is_reached(testbed_skills):
+    """task.hold_check=step: a world whose point comes within the tolerance in the middle of a skill is held from the
+    next control step on, anchored where it was then; with `boundary` it runs the skill to its end."""
+    from safe_skills.envs.pointmass import PointMassCfg, PointMassEnv
+    from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
+    from safe_skills.tasks.point_tasks import PointReachTask, PointTaskCfg
+    from safe_skills.tasks.task_env import HierarchicalSkillEnv
+
+    skills = FrozenSkills(read_skill_checkpoint(testbed_skills), "cpu")
+    z = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+    z = torch.cat([z, torch.zeros(2, skills.skill_dim - 2)], dim=-1) if skills.skill_dim > 2 else z
+
+    def one_skill(check: str, goal: torch.Tensor | None):
+        env = PointMassEnv(PointMassCfg(num_envs=2), device="cpu", seed=0)
+        task = PointReachTask(PointTaskCfg(name="reach", tolerance=1e-4), 2, "cpu")  # 0.1 mm
+        hrl = HierarchicalSkillEnv(env, skills, task, steps_per_skill=8, hold_within=1.0, hold_check=check)
+        start = env.get_observations()["position"].clone()
+        task.goal[:] = start + 0.5 if goal is None else goal  # far from both worlds unless given
+        path, original_step = [], env.step
+
+        def recording_step(actions):
+            out = original_step(actions)
+            path.append(out[0]["position"].clone())
+            return out
+
+        env.step = recording_step
+        with torch.inference_mode():
+            _, _, _, extras = hrl.step(z)
+        return torch.stack(path), hrl, extras
+
+    probe, _, _ = one_skill("boundary", None)  # (8 control steps, 2 worlds, 2)
+    # one iteration's skills move the point slowly, but by more than the tolerance from one control step to the next
+    assert min((probe[k, 0] - probe[k + 1, 0]).norm() for k in range(7)) > 2e-4
+    goal = torch.stack([probe[2, 0], probe[0, 1] + 0.5])  # world 0's point passes its goal at control step 3
+    boundary, _, extras_b = one_skill("boundary", goal)
+    step, hrl, extras_s = one_skill("step", goal)
+    assert torch.allclose(boundary, probe)  # held only at boundaries: the skill runs to its end, as without a goal
+    assert torch.allclose(step[:3], probe[:3]) and torch.allclose(step[:, 1], probe[:, 1])  # until then, and world 1
+    assert torch.allclose(hrl._hold_anchor[0], probe[2, 0])  # anchored where the goal was reached
+    assert (step[-1, 0] - goal[0]).norm() < (probe[-1, 0] - goal[0]).norm()  # the hold brakes it toward the anchor
+    assert float(extras_b["log"]["Task/held_share"]) == 0.0 and float(extras_s["log"]["Task/held_share"]) == 0.5

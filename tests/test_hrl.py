@@ -275,6 +275,8 @@ def test_hold_within_outside_0_1_is_a_config_error():
         TaskCfg(name="orientation", hold_within=1.5)
     with pytest.raises(ConfigError, match="task.hold_within"):
         TaskCfg(name="orientation", hold_within=float("nan"))
+    with pytest.raises(ConfigError, match="task.hold_check"):
+        TaskCfg(name="orientation", hold_check="always")
 
 
 def test_hold_within_null_is_the_methods_default():

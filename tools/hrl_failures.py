@@ -222,7 +222,9 @@ def main() -> None:
         "first_failure_steps": sorted(int(s) for s in steps),
         "first_failure_step_within_skill": {  # control step k of the n of its high-level step (0: right after a switch)
             str(k): int(((steps - 1) % env.steps_per_skill == k).sum()) for k in range(env.steps_per_skill)},
-        "first_failure_hold": {"while_held": int(held_at_failure.sum()),  # hold_within > 0: where the robot was
+        # hold_within > 0: held from the start of the failing high-level step (a hold begun within it by
+        # task.hold_check=step counts as other), or in the first skill after a hold
+        "first_failure_hold": {"while_held": int(held_at_failure.sum()),
                                "first_skill_after_a_hold": int(released_at_failure.sum()),
                                "other": int((failed & ~held_at_failure & ~released_at_failure).sum())},
         "constraints_at_first_failure": by_constraint,

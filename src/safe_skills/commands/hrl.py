@@ -179,7 +179,8 @@ def build(cfg: DictConfig, run_dir: Path):
         goal_map = map_cfg.use
         env = HierarchicalSkillEnv(base_env, skills, task, n, reward_scale=float(algo.pop("reward_scale")),
                                    stochastic_skills=bool(algo.pop("stochastic_skills")),
-                                   proposals=goal_map == "residual", hold_within=float(task_cfg.hold_within))
+                                   proposals=goal_map == "residual", hold_within=float(task_cfg.hold_within),
+                                   hold_check=task_cfg.hold_check)
         algorithm = {"class_name": "PPO", **algo.pop("ppo")}
         if goal_map == "residual":  # PPO with the KL of omega to the map (algo.goal_map.kl_coef)
             algorithm.update({"class_name": "safe_skills.algorithms.residual_ppo:ResidualPPO",
@@ -206,8 +207,9 @@ def build(cfg: DictConfig, run_dir: Path):
     source = "task.episode_length" if task_cfg.episode_length is not None else "env.episode_length"
     skills_per_episode = f" = {horizon / n:g} skills of n = {n}" if name == "hrl" else ""
     if name == "hrl" and task_cfg.hold_within > 0:
-        skills_per_episode += (f", holding the robot's posture at skill boundaries within {task_cfg.hold_within:g} "
-                               f"of the tolerance (task.hold_within)")
+        where = "at skill boundaries" if task_cfg.hold_check == "boundary" else "from the control step"
+        skills_per_episode += (f", holding the robot's posture {where} within {task_cfg.hold_within:g} "
+                               f"of the tolerance (task.hold_within, task.hold_check)")
     elif name == "hrl":
         why = "task.hold_within=0" if getattr(base_env.unwrapped, "can_hold", False) else "raw torque has no hold action"
         skills_per_episode += f", no hold at the goal ({why})"

@@ -13,7 +13,9 @@ point-mass testbed: what the skills were made to change). Its settings shared by
   omega(z|s,g)), ``relative`` (the error from the current state to the goal) or ``both``;
 - ``hold_within``: HRL only: where the scene is within this fraction of the tolerance at a skill boundary, the
   robot holds its present posture for the next n steps instead of running a skill (0: off, the paper's set-up;
-  ``null``: the method's default, :func:`hold_within_for`: 1.0 for HRL, 0 for the flat SafeRL policy).
+  ``null``: the method's default, :func:`hold_within_for`: 1.0 for HRL, 0 for the flat SafeRL policy);
+- ``hold_check``: when such a hold may begin: ``boundary`` (at skill boundaries) or ``step`` (also at the control
+  step the scene comes within, in the middle of a skill).
 """
 
 from __future__ import annotations
@@ -49,6 +51,10 @@ class GoalTaskCfg:
     SD or SASD stands still, so without it a goal once reached is passed through (0: off, the paper's set-up;
     ``None``: :func:`hold_within_for` the method)."""
 
+    hold_check: str = "boundary"
+    """HRL with a hold: ``boundary``: a hold begins only at a skill boundary; ``step``: also at the control step the
+    scene comes within, cutting the skill short."""
+
     def __post_init__(self) -> None:
         require(self.episode_length is None or 1 <= self.episode_length <= 100000, "task.episode_length",
                 self.episode_length, "an integer in [1, 100000] or null (the env's)")
@@ -57,6 +63,7 @@ class GoalTaskCfg:
         require(self.reward in REWARDS, "task.reward", self.reward, " or ".join(REWARDS))
         require(self.goal_observation in GOAL_OBSERVATIONS, "task.goal_observation", self.goal_observation,
                 ", ".join(GOAL_OBSERVATIONS))
+        require(self.hold_check in ("boundary", "step"), "task.hold_check", self.hold_check, "boundary or step")
         require(self.hold_within is None or (math.isfinite(self.hold_within) and 0.0 <= self.hold_within <= 1.0),
                 "task.hold_within", self.hold_within, "a fraction of the tolerance in [0, 1] (0: off) or null "
                 "(the method's default: 1.0 for HRL, 0 for SafeRL)")

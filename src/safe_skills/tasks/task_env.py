@@ -25,6 +25,10 @@ from safe_skills.skills.skill_policy import FrozenSkills
 from safe_skills.tasks.goal_task import GoalTask
 
 
+HOLD_CHECKS = ("boundary", "step")
+"""When HRL's hold (``task.hold_within``) may begin: at skill boundaries only, or at any control step."""
+
+
 class _EpisodeOutcomes:
     """The outcome of each world's last finished episode, kept on the device (no host sync)."""
 
@@ -170,12 +174,14 @@ class HierarchicalSkillEnv(VecEnvWrapper):
     high-level step runs no skill during it: the env holds it where it is at the first such boundary (the env's
     ``hold_anchor``, e.g. AMBIDEX's posture, and at every control step ``hold_actions(anchor)``: there the posture
     target, on the point mass a PD law on the anchor's position), and keeps that hold over the next boundaries for
-    as long as it stays within. The share of held worlds is logged as ``Task/held_share``.
+    as long as it stays within. With ``hold_check`` ``step`` a world is also held from the control step its scene
+    comes within, in the middle of a skill (``boundary``: only at skill boundaries). The share of held worlds is
+    logged as ``Task/held_share``.
     """
 
     def __init__(self, env, skills: FrozenSkills, task: GoalTask, steps_per_skill: int,
                  reward_scale: float = 1.0, stochastic_skills: bool = False, proposals: bool = False,
-                 hold_within: float = 0.0) -> None:
+                 hold_within: float = 0.0, hold_check: str = "boundary") -> None:
         if steps_per_skill < 1 or steps_per_skill > env.max_episode_length:
             raise ValueError(f"steps_per_skill={steps_per_skill} must be in [1, T={env.max_episode_length}]")
         if not (0.0 <= hold_within <= 1.0):
@@ -183,6 +189,8 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         if hold_within > 0 and not getattr(env.unwrapped, "can_hold", False):
             raise ValueError("task.hold_within > 0 needs an env with an action that holds the robot still "
                              "(AMBIDEX with env.action.type=impedance, or the point mass); this env has none")
+        if hold_check not in HOLD_CHECKS:
+            raise ValueError(f"hold_check={hold_check!r}: expected one of {', '.join(HOLD_CHECKS)}")
         super().__init__(env, num_actions=skills.skill_dim,
                          max_episode_length=-(-env.max_episode_length // int(steps_per_skill)))
         self.skills, self.task = skills, task
@@ -198,6 +206,7 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         self._proposal = torch.zeros(self.num_envs, skills.skill_dim, device=dev)
         self._in_use: torch.Tensor | None = None
         self.hold_within = float(hold_within)
+        self.hold_every_step = hold_check == "step"
         self._hold_anchor: torch.Tensor | None = None
         """What each held world's hold keeps (the env's ``hold_anchor`` when the hold began)."""
         self._was_held = torch.zeros(self.num_envs, dtype=torch.bool, device=dev)
@@ -276,6 +285,11 @@ class HierarchicalSkillEnv(VecEnvWrapper):
             distance_sum += distance
             timed_out |= done & live & extras["time_outs"].to(torch.bool)
             ended |= done
+            if held is not None and self.hold_every_step:  # held from the control step the goal is reached
+                reached = self.task.success(env_obs[group], self.hold_within) & ~held & ~ended
+                self._hold_anchor = torch.where(reached.unsqueeze(-1), self.env.unwrapped.hold_anchor(),
+                                                self._hold_anchor)
+                held = held | reached
         self.episode_length_buf += 1
         self.episode_length_buf.masked_fill_(ended, 0)
         if held is not None:
