@@ -52,12 +52,12 @@ def with_skill_control(cfg: DictConfig, run_config: dict) -> tuple[DictConfig, l
 
 def with_hold_within(cfg: DictConfig) -> DictConfig:
     """``cfg`` with ``task.hold_within`` decided: where it is null, the method's default
-    (:func:`~safe_skills.tasks.goal_task.hold_within_for`: 1.0 for HRL on skills whose action law can hold the robot
+    (:data:`~safe_skills.tasks.goal_task.HRL_HOLD_WITHIN`, 1.0, for HRL on skills whose action law can hold the robot
     still, 0 for SafeRL and for raw-torque skills), so that the run's config, its checkpoints and a resume's
     comparison all name the value the run uses. An explicit hold that the method or the action law cannot do is a
     :class:`ConfigError`. Call it on a config that has the skills' action law (:func:`with_skill_control`)."""
     from safe_skills.envs.factory import env_can_hold
-    from safe_skills.tasks.goal_task import hold_within_for
+    from safe_skills.tasks.goal_task import HRL_HOLD_WITHIN
     from safe_skills.tasks.registry import task_settings
 
     hrl = cfg.algo.get("name") == "hrl"
@@ -74,7 +74,7 @@ def with_hold_within(cfg: DictConfig) -> DictConfig:
     if value is None:
         cfg = cfg.copy()
         with open_dict(cfg):
-            cfg.task.hold_within = hold_within_for(None, hrl and env_can_hold(cfg))
+            cfg.task.hold_within = HRL_HOLD_WITHIN if hrl and env_can_hold(cfg) else 0.0
     return cfg
 
 

@@ -121,6 +121,12 @@ class ActionCfg:
             require(len(self.stiffness) == 14 and all(k > 0 for k in self.stiffness), "env.action.stiffness",
                     self.stiffness, "14 positive values (N m / rad), or null")
 
+    @property
+    def can_hold(self) -> bool:
+        """Whether this law has an action that holds the robot still (HRL's ``task.hold_within``): the impedance
+        law does (its equilibrium set to the joint positions), raw torque does not."""
+        return self.type == "impedance"
+
 
 @dataclass
 class EnvCfg:

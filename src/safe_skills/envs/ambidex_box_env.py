@@ -237,7 +237,7 @@ class AmbidexBoxEnv(WarpVecEnv):
     @property
     def can_hold(self) -> bool:
         """True when :meth:`hold_anchor` and :meth:`hold_actions` exist for this action law (the impedance law)."""
-        return self.cfg.action.type == "impedance"
+        return self.cfg.action.can_hold
 
     def hold_anchor(self) -> torch.Tensor:
         """(N, 14) what a hold that starts now keeps: the actions whose equilibrium is each world's present joint

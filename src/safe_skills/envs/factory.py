@@ -47,7 +47,7 @@ def env_can_hold(cfg: DictConfig) -> bool:
     position), AMBIDEX with the joint-impedance law (its equilibrium set to the joint positions), not raw torque."""
     if env_name(cfg) == "pointmass":
         return True
-    return check_env_config(cfg).action.type == "impedance"
+    return check_env_config(cfg).action.can_hold
 
 
 def env_name(cfg: DictConfig) -> str:

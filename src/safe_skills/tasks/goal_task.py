@@ -13,7 +13,7 @@ point-mass testbed: what the skills were made to change). Its settings shared by
   omega(z|s,g)), ``relative`` (the error from the current state to the goal) or ``both``;
 - ``hold_within``: HRL only: where the scene is within this fraction of the tolerance at a skill boundary, the
   robot holds its present posture for the next n steps instead of running a skill (0: off, the paper's set-up;
-  ``null``: the method's default, :func:`hold_within_for`: 1.0 for HRL, 0 for the flat SafeRL policy);
+  ``null``: the method's default, :data:`HRL_HOLD_WITHIN` (1.0) for HRL, 0 for SafeRL and raw-torque skills);
 - ``hold_check``: when such a hold may begin: ``boundary`` (at skill boundaries) or ``step`` (also at the control
   step the scene comes within, in the middle of a skill).
 """
@@ -29,6 +29,8 @@ from safe_skills.config_utils import require
 
 REWARDS = ("distance", "progress")
 GOAL_OBSERVATIONS = ("absolute", "relative", "both")
+HOLD_CHECKS = ("boundary", "step")
+"""When HRL's hold (``hold_within``) may begin: at skill boundaries only, or at any control step."""
 
 
 @dataclass
@@ -49,7 +51,7 @@ class GoalTaskCfg:
     skill for the next n control steps: the env holds it where it is (AMBIDEX: the impedance law's equilibrium set
     to the joint positions; the point mass: a PD law on its position), whatever the task policy chose. No skill of
     SD or SASD stands still, so without it a goal once reached is passed through (0: off, the paper's set-up;
-    ``None``: :func:`hold_within_for` the method)."""
+    ``None``: 1.0 for HRL where the action law can hold, else 0)."""
 
     hold_check: str = "boundary"
     """HRL with a hold: ``boundary``: a hold begins only at a skill boundary; ``step``: also at the control step the
@@ -63,26 +65,18 @@ class GoalTaskCfg:
         require(self.reward in REWARDS, "task.reward", self.reward, " or ".join(REWARDS))
         require(self.goal_observation in GOAL_OBSERVATIONS, "task.goal_observation", self.goal_observation,
                 ", ".join(GOAL_OBSERVATIONS))
-        require(self.hold_check in ("boundary", "step"), "task.hold_check", self.hold_check, "boundary or step")
+        require(self.hold_check in HOLD_CHECKS, "task.hold_check", self.hold_check, " or ".join(HOLD_CHECKS))
         require(self.hold_within is None or (math.isfinite(self.hold_within) and 0.0 <= self.hold_within <= 1.0),
                 "task.hold_within", self.hold_within, "a fraction of the tolerance in [0, 1] (0: off) or null "
                 "(the method's default: 1.0 for HRL, 0 for SafeRL)")
 
 
 HRL_HOLD_WITHIN = 1.0
-"""HRL's default ``task.hold_within``: hold as soon as the scene is within the tolerance. Measured on one H100
+"""HRL's default ``task.hold_within`` (resolved by ``commands.hrl.with_hold_within``): hold as soon as the scene is within the tolerance. Measured on one H100
 (2026-12-22, docs/results.md, "HRL with the hold at GPU scale"): on SASD's T = 75 skills, success at 16-19 M env
 steps 0.90 (position, two seeds), 0.83 (orientation) and 0.37 (pose), against 0.78, 0.60-0.63 and 0.15 without it at
 8.5-10 M, with equal or better safety."""
 
-
-def hold_within_for(hold_within: float | None, hrl: bool) -> float:
-    """The hold fraction a run uses: ``hold_within`` (``task.hold_within``) where it is set, else
-    :data:`HRL_HOLD_WITHIN` for HRL and 0 for a policy that acts every control step (SafeRL), which has no skill
-    boundary to hold at."""
-    if hold_within is not None:
-        return float(hold_within)
-    return HRL_HOLD_WITHIN if hrl else 0.0
 
 
 class GoalTask:

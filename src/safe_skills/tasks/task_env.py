@@ -22,11 +22,7 @@ from tensordict import TensorDict
 from safe_skills.envs.wrapper import ConditionedEnv, VecEnvWrapper
 from safe_skills.evaluation.metrics import COMPASS_SECTORS, compass_sectors
 from safe_skills.skills.skill_policy import FrozenSkills
-from safe_skills.tasks.goal_task import GoalTask
-
-
-HOLD_CHECKS = ("boundary", "step")
-"""When HRL's hold (``task.hold_within``) may begin: at skill boundaries only, or at any control step."""
+from safe_skills.tasks.goal_task import HOLD_CHECKS, GoalTask
 
 
 class _EpisodeOutcomes:
