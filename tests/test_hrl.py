@@ -417,6 +417,33 @@ def test_hrl_failures_tool_accounts_for_every_failing_episode(skill_checkpoint, 
     assert done.returncode != 0 and "--act prior needs a residual policy" in done.stderr
 
 
+def test_hrl_failures_follows_another_task_with_a_runs_map(tmp_path):
+    """tools/hrl_failures.py --act prior --task: the committed position run's map (fitted at GPU scale) follows
+    orientation goals; omega's networks are not loaded, the run's n and the hold carry over, and --task needs the
+    map alone and a task that exists."""
+    import json
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    ckpt = root / "results/checkpoints/h100-2026-12-22-horizon/hrl_pos_t75std005_s0_it50.pt"
+    skills = root / "results/checkpoints/h100-2026-12-21/sasd_eps005_seed0_it300.pt"
+    tool = [sys.executable, str(root / "tools" / "hrl_failures.py"), str(ckpt), "--skills", str(skills)]
+    report = tmp_path / "failures.json"
+    done = subprocess.run([*tool, "--num-envs", "4", "--act", "prior", "--task", "orientation", "--override",
+                           "task.episode_length=10", "--override", "task.hold_within=1.0", "--out", str(report)],
+                          capture_output=True, text=True, cwd=root)
+    assert done.returncode == 0, done.stderr[-3000:]
+    result = json.loads(report.read_text())
+    assert result["task"] == "orientation" and result["horizon"] == 10 and result["steps_per_skill"] == 5
+    assert result["success_by_goal_travel_cm"] is None  # orientation goals: no distance to travel
+    assert sum(b["episodes"] for b in result["success_by_goal_turn_deg"].values()) == 4
+    done = subprocess.run([*tool, "--task", "orientation"], capture_output=True, text=True, cwd=root)
+    assert done.returncode != 0 and "use it with --act prior" in done.stderr
+    done = subprocess.run([*tool, "--act", "prior", "--task", "poses"], capture_output=True, text=True, cwd=root)
+    assert done.returncode != 0 and "'poses'" in done.stderr and "orientation" in done.stderr
+
+
 def test_saferl_two_iterations_and_resume(tmp_path):
     out = tmp_path / "run"
     common = ["hrl", "task=position", "algo=saferl", *SHORT, "algo.num_steps_per_env=16"]

@@ -3,7 +3,7 @@
 
     python tools/goal_planners.py CHECKPOINT [--worlds 128] [--map MAP.pt] \
         [--planners mean closest closest:1.0] [--replan-every 5] [--horizon 250] [--device cpu] [--seed 0] \
-        [--kind pose --rotation-weights 1 0.5]
+        [--kind pose --rotation-weights 1 0.5] [--env-override env.action.smoothing=0.5 ...]
 
 Fits the learned goal-to-skill map of ``safe-skills eval`` once (its defaults, ``conf/eval.yaml``'s
 ``eval.goal.learned``: prior skills recorded for the goal horizon, one practice round), or loads one this tool saved
@@ -11,7 +11,9 @@ before (``--map``; written next to the checkpoint as ``<name>.goal_map.pt`` when
 map a `safe-skills hrl` checkpoint of ``algo.goal_map.use=residual|prior`` carries: the one fitted for that run), then
 follows the same position goals (or orientation or pose goals: ``--kind``; drawn as the eval draws them, ``--seed``) with each planner of ``--planners``:
 ``mean`` or ``closest`` (``eval.goal.learned.path_cost``), with ``:X`` the ``settle_within`` of X tolerances; for
-pose goals each with each ``--rotation-weights`` (``eval.goal.learned.rotation_weight``).
+pose goals each with each ``--rotation-weights`` (``eval.goal.learned.rotation_weight``). ``--env-override`` changes
+a setting of the skills' scene for the goal following only (the map is fitted or loaded as without it), e.g. an
+action filter the skills were not trained with.
 Prints one line per planner: the share of goals within the tolerance at the end and at any step, the safety rate,
 and the success by the goal's compass bearing from the box's start. A fit takes 10-12 minutes on one CPU thread at
 128 worlds; each planner 5-7 minutes.
@@ -45,6 +47,23 @@ def parse_planner(text: str) -> tuple[str, float]:
     return how, value
 
 
+def with_env_overrides(ckpt, overrides: list[str]):
+    """A copy of the skills checkpoint whose run config has each ``env.KEY=VALUE`` of ``overrides`` applied."""
+    import dataclasses
+
+    import yaml
+
+    run_cfg = OmegaConf.create(ckpt.run_config)
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or not key.startswith("env."):
+            raise SystemExit(f"--env-override {item!r}: expected env.KEY=VALUE")
+        if OmegaConf.select(run_cfg, key, default=None) is None:
+            raise SystemExit(f"--env-override {item!r}: the skills' run config has no {key}")
+        OmegaConf.update(run_cfg, key, yaml.safe_load(value), merge=False)
+    return dataclasses.replace(ckpt, run_config=OmegaConf.to_container(run_cfg, resolve=True))
+
+
 def main() -> None:
     """Parse the arguments, fit or load the map, follow the goals with each planner."""
     from safe_skills.commands.eval import build_eval_env
@@ -70,6 +89,8 @@ def main() -> None:
                              "scored together)")
     parser.add_argument("--rotation-weights", type=float, nargs="+", default=[1.0],
                         help="pose goals: each planner with each of these eval.goal.learned.rotation_weight values")
+    parser.add_argument("--env-override", action="append", default=[], metavar="KEY=VALUE",
+                        help="a setting of the skills' scene (env.*) changed while following the goals, not while fitting")
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = parser.parse_args()
     planners = [parse_planner(p) for p in args.planners]
@@ -100,6 +121,10 @@ def main() -> None:
         torch.save(model.to_state(), map_path)
         print(f"map saved to {map_path}", flush=True)
     model.eval()
+    if args.env_override:
+        env = build_eval_env(with_env_overrides(ckpt, args.env_override), OmegaConf.create(
+            {"env": {"num_envs": args.worlds}, "seed": args.seed}), args.device, args.horizon)
+        print(f"following the goals with {' '.join(args.env_override)}", flush=True)
     if any(not (w > 0 and w < float("inf")) for w in args.rotation_weights):
         raise SystemExit(f"--rotation-weights {args.rotation_weights}: each must be a number > 0")
     if args.kind != "pose" and args.rotation_weights != [1.0]:

@@ -3,7 +3,7 @@
 violation, the constraint, and the joint that was at its limit.
 
     python tools/hrl_failures.py CHECKPOINT [--num-envs 256] [--device cpu] [--act mean|sample|prior] [--skills S.pt]
-                                 [--override KEY=VALUE ...] [--out F.json]
+                                 [--override KEY=VALUE ...] [--task NAME] [--out F.json]
 
 CHECKPOINT is a `safe-skills hrl` checkpoint on frozen skills (its run config names the skills; run from the
 project root when that path is relative). One episode per world (T = the task's horizon) with the high-level
@@ -18,7 +18,11 @@ not holding the box there); and the success rate by the goal's size: the yaw to
 turn (|yaw_g - yaw_start|, in four bins of 45 degrees) and, for goals with a position, the distance to travel (in
 four bins: 5 cm wide, the last to 22 cm, past the corner of the +-15 cm square). ``--skills`` names the skill checkpoint where the run's own path (often a GPU machine's /tmp)
 does not exist here. ``--override`` changes a setting of the run's config for this rollout (a downstream set-up
-choice such as ``task.hold_within=0.5``; the checkpoint's networks and map are kept).
+choice such as ``task.hold_within=0.5``; the checkpoint's networks and map are kept). ``--task`` (with ``--act prior``)
+follows another task's goals with the checkpoint's map: the task section of ``conf/task/NAME.yaml``, with the run's
+``steps_per_skill``, ``episode_length``, ``hold_within`` and ``hold_check`` (then ``--override``); omega's networks, which
+were trained for the run's own task, are not loaded. The map is the same for every box task (it predicts the box's
+motion under each skill), so a map fitted at GPU scale for one task measures the map and the hold on the others.
 """
 
 from __future__ import annotations
@@ -120,8 +124,11 @@ def main() -> None:
     parser.add_argument("--skills", default=None, help="the skills' checkpoint (default: the run config's)")
     parser.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
                         help="change a setting of the run's config (e.g. task.hold_within=0.5); repeatable")
+    parser.add_argument("--task", default=None, help="with --act prior: another task's goals (conf/task/NAME.yaml)")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
+    if args.task is not None and args.act != "prior":
+        raise SystemExit("hrl_failures: --task follows another task with the map alone: use it with --act prior")
 
     from omegaconf import OmegaConf, open_dict
 
@@ -144,6 +151,15 @@ def main() -> None:
         cfg.log.summary_every = None
         if args.skills:
             cfg.skills = args.skills
+        if args.task is not None:
+            task_file = ROOT / "conf" / "task" / f"{args.task}.yaml"
+            if not task_file.is_file():
+                known = sorted(p.stem for p in (ROOT / "conf" / "task").glob("*.yaml"))
+                raise SystemExit(f"hrl_failures: --task {args.task!r}: expected one of {', '.join(known)}")
+            task = OmegaConf.load(task_file)
+            for key in ("steps_per_skill", "episode_length", "hold_within", "hold_check"):
+                task[key] = cfg.task.get(key, task.get(key))
+            cfg.task = task
         for item in args.override:
             key, sep, value = item.partition("=")
             if not sep or not key:
@@ -164,7 +180,8 @@ def main() -> None:
         runner, env, _ = hrl.build(cfg, run_dir)
     except ConfigError as error:  # e.g. --override task.hold_within=0.5 on raw-torque skills
         raise SystemExit(f"hrl_failures: {error}") from None
-    runner.load(args.checkpoint)
+    if args.task is None:  # another task's goals: omega's networks (for the run's task) are not used by --act prior
+        runner.load(args.checkpoint)
     residual = (cfg.algo.get("goal_map") or {}).get("use", "none") == "residual"
     if residual:
         hrl.use_goal_map(cfg, runner, env, run_dir)
@@ -211,7 +228,8 @@ def main() -> None:
     steps = recorder.first_step[failed]
     success = env.outcomes.success.bool()
     result = {
-        "checkpoint": args.checkpoint, "act": args.act, "overrides": args.override, "num_episodes": n, "horizon": recorder.steps,
+        "checkpoint": args.checkpoint, "act": args.act, "task": str(cfg.task.name), "overrides": args.override,
+        "num_episodes": n, "horizon": recorder.steps,
         "t_train": t_train, "steps_per_skill": env.steps_per_skill,
         "safety_rate": 1.0 - float(failed.float().mean()),
         "success_rate": float(log["Task/success_rate"]),
