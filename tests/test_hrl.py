@@ -438,8 +438,13 @@ def test_hrl_failures_follows_another_task_with_a_runs_map(tmp_path):
     assert result["task"] == "orientation" and result["horizon"] == 10 and result["steps_per_skill"] == 5
     assert result["success_by_goal_travel_cm"] is None  # orientation goals: no distance to travel
     assert sum(b["episodes"] for b in result["success_by_goal_turn_deg"].values()) == 4
+    done = subprocess.run([*tool, "--num-envs", "4", "--act", "sample", "--task", "pose", "--override",
+                           "task.episode_length=10", "--out", str(report)], capture_output=True, text=True, cwd=root)
+    assert done.returncode == 0, done.stderr[-3000:]  # omega as a residual run starts: the map plus its noise
+    result = json.loads(report.read_text())
+    assert result["task"] == "pose" and result["act"] == "sample" and result["success_by_goal_travel_cm"] is not None
     done = subprocess.run([*tool, "--task", "orientation"], capture_output=True, text=True, cwd=root)
-    assert done.returncode != 0 and "use it with --act prior" in done.stderr
+    assert done.returncode != 0 and "use it with --act prior" in done.stderr  # --act mean: omega's own networks
     done = subprocess.run([*tool, "--act", "prior", "--task", "poses"], capture_output=True, text=True, cwd=root)
     assert done.returncode != 0 and "'poses'" in done.stderr and "orientation" in done.stderr
 

@@ -21,7 +21,8 @@ does not exist here. ``--override`` changes a setting of the run's config for th
 choice such as ``task.hold_within=0.5``; the checkpoint's networks and map are kept). ``--task`` (with ``--act prior``)
 follows another task's goals with the checkpoint's map: the task section of ``conf/task/NAME.yaml``, with the run's
 ``steps_per_skill``, ``episode_length``, ``hold_within`` and ``hold_check`` (then ``--override``); omega's networks, which
-were trained for the run's own task, are not loaded. The map is the same for every box task (it predicts the box's
+were trained for the run's own task, are not loaded; ``--act sample`` with ``--task`` samples omega as a residual run
+starts (no correction, its std ``algo.goal_map.std``): the first iteration's episodes. The map is the same for every box task (it predicts the box's
 motion under each skill), so a map fitted at GPU scale for one task measures the map and the hold on the others.
 """
 
@@ -124,11 +125,12 @@ def main() -> None:
     parser.add_argument("--skills", default=None, help="the skills' checkpoint (default: the run config's)")
     parser.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
                         help="change a setting of the run's config (e.g. task.hold_within=0.5); repeatable")
-    parser.add_argument("--task", default=None, help="with --act prior: another task's goals (conf/task/NAME.yaml)")
+    parser.add_argument("--task", default=None, help="with --act prior or sample: another task's goals (conf/task/NAME.yaml), the run's map")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
-    if args.task is not None and args.act != "prior":
-        raise SystemExit("hrl_failures: --task follows another task with the map alone: use it with --act prior")
+    if args.task is not None and args.act == "mean":
+        raise SystemExit("hrl_failures: --task follows another task with the map alone: use it with --act prior "
+                         "(or sample)")
 
     from omegaconf import OmegaConf, open_dict
 
@@ -185,8 +187,12 @@ def main() -> None:
     residual = (cfg.algo.get("goal_map") or {}).get("use", "none") == "residual"
     if residual:
         hrl.use_goal_map(cfg, runner, env, run_dir)
-    elif args.act == "prior":
-        raise SystemExit("--act prior needs a residual policy (algo.goal_map.use=residual)")
+    elif args.act == "prior" or args.task is not None:
+        what = "--task" if args.task is not None else "--act prior"
+        raise SystemExit(f"{what} needs a residual policy (algo.goal_map.use=residual)")
+    if args.task is not None and args.act == "sample":  # omega as a residual run starts: no correction, its std
+        from safe_skills.algorithms.goal_map_hrl import goal_map_settings, start_residual
+        start_residual(runner.alg.actor, goal_map_settings(cfg.algo.goal_map)[0].std)
     goal_turn, goal_travel = goal_sizes(env)
     recorder = StepRecorder(env.env, env.task)
     env.env = recorder
