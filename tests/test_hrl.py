@@ -302,6 +302,9 @@ def test_hold_within_null_is_the_methods_default():
         with_hold_within(composed("task=pose", "env.action.type=torque", "task.hold_within=0.5"))
     with pytest.raises(ConfigError, match="task.hold_within"):
         with_hold_within(composed("task=pose", "task.hold_within=yes"))
+    # the box tasks hold from the control step the goal is reached (measured: docs/hrl.md); the testbed's reach at
+    # skill boundaries, what its table was measured with
+    assert [composed(f"task={t}").task.hold_check for t in ("position", "orientation", "pose")] == ["step"] * 3
 
 
 def test_hrl_training_leaves_the_skill_policy_unchanged(skill_checkpoint, tmp_path):

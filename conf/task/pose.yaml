@@ -12,4 +12,4 @@ steps_per_skill: 10           # HRL: n, control steps a chosen skill is held (0.
 reward: distance              # distance: -d(s', g) per control step (the paper's); progress: d(s, g) - d(s', g)
 goal_observation: absolute    # absolute: the goal (the paper's omega(z|s,g)); relative: goal minus state; both
 hold_within: null             # HRL: within this fraction of the tolerance at a skill boundary, hold the present posture for n steps instead of a skill (0: off, the paper's; null: 1.0 for HRL, 0 for SafeRL and raw-torque skills)
-hold_check: boundary          # HRL with a hold: boundary (a hold begins at skill boundaries) or step (also at the control step the goal is reached)
+hold_check: step              # HRL with a hold: step (a hold may begin at the control step the goal is reached) or boundary (only at skill boundaries, the GPU runs before 2026-12-23)

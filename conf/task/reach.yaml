@@ -10,4 +10,4 @@ steps_per_skill: 10           # HRL: n, control steps a chosen skill is held (1 
 reward: distance              # distance: -d(s', g) per control step (the paper's); progress: d(s, g) - d(s', g)
 goal_observation: absolute    # absolute: the goal; relative: goal minus position; both
 hold_within: null             # HRL: within this fraction of the tolerance at a skill boundary, hold the point where it is (a PD law) instead of a skill (0: off; null: 1.0 for HRL, 0 for SafeRL and raw-torque skills)
-hold_check: boundary          # HRL with a hold: boundary (a hold begins at skill boundaries) or step (also at the control step the goal is reached)
+hold_check: boundary          # HRL with a hold: boundary (a hold begins at skill boundaries, what the testbed was measured with) or step (also at the control step the goal is reached)
