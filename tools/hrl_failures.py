@@ -148,6 +148,8 @@ def main() -> None:
     with open_dict(cfg):
         if OmegaConf.select(cfg, "task.hold_within", default=None) is None:  # a run from before the key: no hold
             cfg.task.hold_within = KEYS_ADDED_LATER["task.hold_within"]
+        if OmegaConf.select(cfg, "task.hold_check", default=None) is None:  # and held at skill boundaries
+            cfg.task.hold_check = KEYS_ADDED_LATER["task.hold_check"]
         cfg.env.num_envs, cfg.device, cfg.seed = args.num_envs, args.device, args.seed
         cfg.resume = args.checkpoint
         cfg.log.summary_every = None
