@@ -101,8 +101,17 @@ def main() -> None:
         ckpt = read_skill_checkpoint(args.checkpoint)
     except CheckpointError as error:
         raise SystemExit(f"goal_planners: {error}") from None
-    env = build_eval_env(ckpt, OmegaConf.create({"env": {"num_envs": args.worlds}, "seed": args.seed}), args.device,
-                         args.horizon)
+    if any(not (w > 0 and w < float("inf")) for w in args.rotation_weights):
+        raise SystemExit(f"--rotation-weights {args.rotation_weights}: each must be a number > 0")
+    if args.kind != "pose" and args.rotation_weights != [1.0]:
+        raise SystemExit("--rotation-weights weighs the yaw of pose goals: use it with --kind pose")
+    follow_ckpt = with_env_overrides(ckpt, args.env_override) if args.env_override else ckpt  # checked before a fit
+
+    def scene(skill_ckpt):
+        return build_eval_env(skill_ckpt, OmegaConf.create({"env": {"num_envs": args.worlds}, "seed": args.seed}),
+                              args.device, args.horizon)
+
+    env = None
     skills = FrozenSkills(ckpt, args.device)
     map_path = args.map or Path(args.checkpoint).with_suffix(".goal_map.pt")
     if map_path.exists():
@@ -112,6 +121,7 @@ def main() -> None:
         model = SkillOutcomeModel.from_state(state, args.device)
         print(f"map loaded from {map_path}", flush=True)
     else:
+        env = scene(ckpt)  # the map is fitted in the skills' own scene
         practice = box_practice_goals(goal_cfg, env.num_envs, env.device, seed=args.seed + 7919)
         selector, report = learn_goal_to_skill(env, skills, BOX_FEATURES, cfg, steps=int(cfg.steps or args.horizon),
                                                seed=args.seed + 31, stochastic=False, practice=practice,
@@ -121,14 +131,10 @@ def main() -> None:
         torch.save(model.to_state(), map_path)
         print(f"map saved to {map_path}", flush=True)
     model.eval()
+    if env is None or follow_ckpt is not ckpt:
+        env = scene(follow_ckpt)
     if args.env_override:
-        env = build_eval_env(with_env_overrides(ckpt, args.env_override), OmegaConf.create(
-            {"env": {"num_envs": args.worlds}, "seed": args.seed}), args.device, args.horizon)
         print(f"following the goals with {' '.join(args.env_override)}", flush=True)
-    if any(not (w > 0 and w < float("inf")) for w in args.rotation_weights):
-        raise SystemExit(f"--rotation-weights {args.rotation_weights}: each must be a number > 0")
-    if args.kind != "pose" and args.rotation_weights != [1.0]:
-        raise SystemExit("--rotation-weights weighs the yaw of pose goals: use it with --kind pose")
     results = []
     for (how, settle), weight in ((p, w) for p in planners for w in args.rotation_weights):
         goal_cfg.learned.rotation_weight = weight

@@ -146,10 +146,9 @@ def main() -> None:
         raise SystemExit(f"hrl_failures: {error}") from None
     cfg = OmegaConf.create(ckpt["run_config"])
     with open_dict(cfg):
-        if OmegaConf.select(cfg, "task.hold_within", default=None) is None:  # a run from before the key: no hold
-            cfg.task.hold_within = KEYS_ADDED_LATER["task.hold_within"]
-        if OmegaConf.select(cfg, "task.hold_check", default=None) is None:  # and held at skill boundaries
-            cfg.task.hold_check = KEYS_ADDED_LATER["task.hold_check"]
+        for key, value in KEYS_ADDED_LATER.items():  # a run from before a task key ran as it says (e.g. no hold)
+            if key.startswith("task.") and OmegaConf.select(cfg, key, default=None) is None:
+                OmegaConf.update(cfg, key, value, merge=False)
         cfg.env.num_envs, cfg.device, cfg.seed = args.num_envs, args.device, args.seed
         cfg.resume = args.checkpoint
         cfg.log.summary_every = None
