@@ -309,3 +309,54 @@ def test_hold_check_step_holds_from_the_control_step_the_goal_is_reached(testbed
     assert torch.allclose(hrl._hold_anchor[0], probe[2, 0])  # anchored where the goal was reached
     assert (step[-1, 0] - goal[0]).norm() < (probe[-1, 0] - goal[0]).norm()  # the hold brakes it toward the anchor
     assert float(extras_b["log"]["Task/held_share"]) == 0.0 and float(extras_s["log"]["Task/held_share"]) == 0.5
+
+
+def test_turn_at_most_keeps_near_choices_and_turns_far_ones_to_the_limit():
+    import math
+
+    from safe_skills.tasks.task_env import turn_at_most
+
+    gen = torch.Generator().manual_seed(3)
+    z_from = torch.nn.functional.normalize(torch.randn(500, 3, generator=gen), dim=-1)
+    z_to = torch.nn.functional.normalize(torch.randn(500, 3, generator=gen), dim=-1)
+    z_to[0] = -z_from[0]  # a reversal: turned toward the axis least aligned with z_from
+    free = torch.zeros(500, dtype=torch.bool)
+    free[1] = True
+    out = turn_at_most(z_from, z_to, math.radians(60), free)
+    angle = torch.rad2deg(torch.acos((z_from * out).sum(-1).clamp(-1, 1)))
+    assert torch.allclose(out.norm(dim=-1), torch.ones(500), atol=1e-5)
+    before = torch.rad2deg(torch.acos((z_from * z_to).sum(-1).clamp(-1, 1)))
+    near, far = (before <= 60) | free, (before > 60) & ~free
+    assert torch.equal(out[near], z_to[near])  # within the limit, or free: unchanged
+    assert torch.allclose(angle[far], torch.full_like(angle[far], 60.0), atol=1e-3)
+    # a turned choice lies on the great circle from z_from toward z_to: closer to z_to than z_from was
+    assert ((out[far] * z_to[far]).sum(-1) > (z_from[far] * z_to[far]).sum(-1)).all()
+    assert far[0] and not far[1]  # the reversal was turned; the free world was not
+
+
+def test_max_switch_angle_limits_hrl_s_switches_except_after_a_reset(testbed_skills):
+    """task.max_switch_angle: the skill in use after a reversal is the limit's angle from the one before; a world's
+    first skill of an episode is free."""
+    import math
+
+    from safe_skills.envs.pointmass import PointMassCfg, PointMassEnv
+    from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
+    from safe_skills.tasks.point_tasks import PointReachTask, PointTaskCfg
+    from safe_skills.tasks.task_env import HierarchicalSkillEnv
+
+    skills = FrozenSkills(read_skill_checkpoint(testbed_skills), "cpu")
+    env = PointMassEnv(PointMassCfg(num_envs=3), device="cpu", seed=0)
+    task = PointReachTask(PointTaskCfg(name="reach"), 3, "cpu")
+    with pytest.raises(ValueError, match="max_switch_angle"):
+        HierarchicalSkillEnv(env, skills, task, steps_per_skill=4, max_switch_angle=0.0)
+    hrl = HierarchicalSkillEnv(env, skills, task, steps_per_skill=4, max_switch_angle=45.0)
+    z = torch.nn.functional.normalize(torch.randn(3, skills.skill_dim, generator=torch.Generator().manual_seed(0)), dim=-1)
+    with torch.inference_mode():
+        hrl.step(z)
+        assert torch.allclose(hrl._in_use, z)  # the first skill of an episode: free
+        hrl.step(-z)
+        cos = (hrl._in_use * z).sum(-1)
+        assert torch.allclose(cos, torch.full((3,), math.cos(math.radians(45.0))), atol=1e-5)
+        hrl.reset()
+        hrl.step(z)
+        assert torch.allclose(hrl._in_use, z)  # after a reset: free again

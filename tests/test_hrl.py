@@ -307,6 +307,40 @@ def test_hold_within_null_is_the_methods_default():
     assert [composed(f"task={t}").task.hold_check for t in ("position", "orientation", "pose")] == ["step"] * 3
 
 
+def test_the_horizons_and_the_goal_map_preset_compose_as_documented(skill_checkpoint):
+    """Orientation's T is 375 (SASD's skills turn the box more slowly: docs/hrl.md), position's and pose's 250; the
+    preset +experiment=hrl_goal_map sets the GPU runs' set-up and nothing else, and refuses to go where it has no
+    meaning (SafeRL, skill training) with a message that says where it belongs."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from safe_skills.commands.hrl import validate
+    from safe_skills.paths import config_dir
+
+    def composed(*overrides, short=True):
+        with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+            return compose("hrl", overrides=[*(SHORT if short else ()), *overrides])
+
+    assert [composed(f"task={t}", short=False).task.episode_length for t in ("orientation", "position", "pose")] == [
+        375, 250, 250]
+    plain, preset = composed("task=pose"), composed("task=pose", "+experiment=hrl_goal_map")
+    mapped = preset.algo.goal_map
+    assert (preset.task.steps_per_skill, mapped.use, mapped.std, mapped.kl_coef) == (5, "residual", 0.05, 0.1)
+    assert (mapped.learned.path_cost, mapped.learned.settle_within, mapped.learned.batch_size) == ("closest", 1.0, 8192)
+    assert (plain.task.steps_per_skill, plain.algo.goal_map.use) == (10, "none")  # the paper's without it
+    differ = {k for k in OmegaConf.to_container(plain, resolve=False) if plain[k] != preset[k]}
+    assert differ == {"task", "algo"}
+    validate(composed("task=pose", "+experiment=hrl_goal_map", f"skills={skill_checkpoint}"))
+    with pytest.raises(ConfigError, match=r"algo.goal_map belongs to algo=hrl"):
+        validate(composed("task=pose", "algo=saferl", "+experiment=hrl_goal_map"))
+    # the skill-switch limit is HRL's: SafeRL chooses no skills; a value out of (0, 180] names the key
+    assert composed("task=pose").task.max_switch_angle == 180
+    with pytest.raises(ConfigError, match=r"task.max_switch_angle=90 is not allowed with algo=saferl"):
+        validate(composed("task=pose", "algo=saferl", "task.max_switch_angle=90"))
+    with pytest.raises(ConfigError, match=r"task.max_switch_angle=0.*degrees in \(0, 180\]"):
+        validate(composed("task=pose", "task.max_switch_angle=0", f"skills={skill_checkpoint}"))
+
+
 def test_hrl_training_leaves_the_skill_policy_unchanged(skill_checkpoint, tmp_path):
     from hydra import compose, initialize_config_dir
 
@@ -406,6 +440,16 @@ def test_hrl_failures_tool_accounts_for_every_failing_episode(skill_checkpoint, 
     # each failing episode is counted once by where in its skill it failed and by whether the robot was held
     assert sum(result["first_failure_step_within_skill"].values()) == len(steps)
     assert sum(result["first_failure_hold"].values()) == len(steps)
+    # one fastest joint per joint-velocity failure
+    assert sum(result["fastest_joint_at_velocity_failure"].values()) == result["constraints_at_first_failure"][
+        "joint_velocity"]
+    assert (result["speed_over_top_at_velocity_failure"] is None) == (
+        result["constraints_at_first_failure"]["joint_velocity"] == 0)
+    switches = result["switch_cosine_share"]  # at most one switch per world and later high-level step
+    assert 0 <= switches["count"] <= 8 * (result["horizon"] // result["steps_per_skill"] - 1)
+    if switches["count"]:
+        assert sum(v for k, v in switches.items() if k != "count") == pytest.approx(1, abs=1e-3)
+    assert result["switch_cosine_share_at_failure"]["count"] <= len(steps)
     bins = result["success_by_goal_turn_deg"]  # orientation goals: yaw bins, no travel bins
     assert sum(b["episodes"] for b in bins.values()) == 8 and result["success_by_goal_travel_cm"] is None
     binned = sum(b["success_rate"] * b["episodes"] for b in bins.values() if b["episodes"]) / 8

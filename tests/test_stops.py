@@ -297,3 +297,36 @@ def test_the_train_line_says_the_thread_count(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "device cpu (2 torch threads)" in proc.stdout
     assert torch.load(tmp_path / "run" / "checkpoints" / "latest.pt", weights_only=True)["run_config"]["threads"] == 2
+
+
+# ----------------------------------------------------------------------------------------------
+# out of device memory
+
+
+def test_out_of_device_memory_mid_run_is_one_line_naming_the_last_good_checkpoint(tmp_path, monkeypatch):
+    """torch's OutOfMemoryError (raised here at iteration 3's update, as a card shared by many runs raised it on
+    2026-12-23) ends the run with one line, the advice, and the checkpoint that ``resume=`` goes on from."""
+    import torch
+
+    from safe_skills.runners.sasd_runner import SASDRunner
+
+    real_update, calls = SASDRunner._checked_update, []
+
+    def update_that_runs_out(self):
+        calls.append(1)
+        if len(calls) == 3:
+            raise torch.OutOfMemoryError("CUDA out of memory. Tried to allocate 690.00 MiB. GPU 0 has a total "
+                                         "capacity of 79.18 GiB of which 347.50 MiB is free. Process 1949 has 8.79 GiB")
+        return real_update(self)
+
+    monkeypatch.setattr(SASDRunner, "_checked_update", update_that_runs_out)
+    out = tmp_path / "run"
+    proc = run_cli("train", *POINT, "train.max_iterations=6", "train.save_interval=1", f"hydra.run.dir={out}",
+                   cwd=tmp_path)
+    assert proc.returncode == 1, (proc.stdout[-2000:], proc.stderr[-2000:])
+    assert no_traceback(proc)
+    (message,) = [line for line in proc.stderr.splitlines() if "error:" in line]
+    assert "out of device memory in iteration 3 (CUDA out of memory. Tried to allocate 690.00 MiB" in message
+    assert "Process 1949" not in message and "run fewer processes side by side" in message
+    assert "the last good checkpoint, run/checkpoints/latest.pt (iteration 2), is kept" in message
+    assert load_checkpoint(out / "checkpoints" / "latest.pt")["iter"] == 2

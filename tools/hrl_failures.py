@@ -11,7 +11,8 @@ policy's mean action (``mean``), a sample of it (``sample``), or, for a residual
 map's proposals alone (``prior``: omega's correction set to 0). Prints, and writes as JSON: the safety and success
 rates; how many episodes first fail before T_train (the skills' training horizon, ``env.episode_length`` of their
 run), between T_train and 2 T_train, and after; the constraints violated at the first failing step; for joint
-position failures, which joints were beyond the safety threshold; and the box's yaw turned (from its start) at the
+position failures, which joints were beyond the safety threshold; for joint velocity failures, which joint was
+fastest (over its top speed) at the end of the failing control step; and the box's yaw turned (from its start) at the
 failing step, against that of the safe episodes at their end; how many episodes were within the task's tolerance
 at the end of any control step (against the success rate, taken at the last one: the gap is what the policy lost by
 not holding the box there); and the success rate by the goal's size: the yaw to
@@ -60,6 +61,7 @@ class StepRecorder:
         self.first_step = torch.full((n,), -1, dtype=torch.long, device=dev)
         self.first_mask = torch.zeros(n, dtype=torch.long, device=dev)
         self.first_q = torch.zeros(n, env.num_actions, device=dev)
+        self.first_qd = torch.zeros(n, env.num_actions, device=dev)
         self.first_yaw = torch.zeros(n, device=dev)
         self.start_yaw = box_yaw(env.get_observations()["policy"])
         self.yaw = torch.zeros(n, device=dev)
@@ -84,6 +86,8 @@ class StepRecorder:
         self.first_step[new] = self.steps
         self.first_mask[new] = extras["constraint_mask"].long()[new]
         self.first_q[new] = nxt[new, 18:18 + self._env.num_actions]
+        dofs = self._env.num_actions  # joint velocities over their top speeds follow the positions
+        self.first_qd[new] = nxt[new, 18 + dofs:18 + 2 * dofs]
         self.first_yaw[new] = turned[new]
         if self.task is not None:
             self.ever_success |= self.task.success(extras[self.next_scene_key]) & live
@@ -111,6 +115,15 @@ def binned_success(success: torch.Tensor, size: torch.Tensor, edges: tuple[float
         count = int(here.sum())
         out[f"{lo:g}-{hi:g}"] = {"episodes": count,
                                  "success_rate": float(success[here].float().mean()) if count else None}
+    return out
+
+
+def share_by_bin(values: torch.Tensor, edges: tuple[float, ...]) -> dict[str, float | None]:
+    """The share of ``values`` in each bin ``[edges[i], edges[i+1])`` (the last bin closed), and their count."""
+    out: dict[str, float | None] = {"count": int(values.numel())}
+    for i, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
+        here = (values >= lo) & ((values <= hi) if i == len(edges) - 2 else (values < hi))
+        out[f"{lo:g} to {hi:g}"] = round(float(here.float().mean()), 4) if values.numel() else None
     return out
 
 
@@ -208,6 +221,10 @@ def main() -> None:
     held_at_failure = torch.zeros(n, dtype=torch.bool, device=env.device)
     released_at_failure = torch.zeros(n, dtype=torch.bool, device=env.device)
     held_before = torch.zeros(n, dtype=torch.bool, device=env.device)
+    # the cosine between the skill a world ran and the one it switched to: at every switch of its first episode
+    # before its first failure, and at the switch of the high-level step in which it first failed
+    switch_cosines, cosine_at_failure = [], torch.full((n,), float("nan"), device=env.device)
+    previous_z = None
     with torch.inference_mode():
         for _ in range(high_steps):
             if args.act == "prior":
@@ -219,6 +236,12 @@ def main() -> None:
             held_now = env.task.success(scene, env.hold_within) if holding else torch.zeros_like(held_before)
             obs, _, _, _ = env.step(action)
             new = (recorder.first_step >= 0) & ~failed_before
+            z = env._in_use
+            if previous_z is not None:
+                cosine = (previous_z * z).sum(-1)
+                switch_cosines.append(cosine[~failed_before & ~recorder.episode_over])
+                cosine_at_failure = torch.where(new, cosine, cosine_at_failure)
+            previous_z = z.clone()
             held_at_failure |= new & held_now
             released_at_failure |= new & held_before & ~held_now
             held_before = held_now
@@ -232,7 +255,13 @@ def main() -> None:
     on_limit = failed & (((recorder.first_mask >> names.index("joint_position")) & 1) > 0)
     over = recorder.first_q[on_limit].abs() >= threshold - 1e-3  # q at the step's end; the kernel checks every substep
     by_joint = {joints[j]: int(over[:, j].sum()) for j in range(len(joints)) if int(over[:, j].sum())}
+    on_speed = failed & (((recorder.first_mask >> names.index("joint_velocity")) & 1) > 0)
+    fastest = recorder.first_qd[on_speed].abs().argmax(dim=-1) if on_speed.any() else torch.zeros(0, dtype=torch.long)
+    by_fastest = {joints[j]: int((fastest == j).sum()) for j in range(len(joints)) if int((fastest == j).sum())}
     steps = recorder.first_step[failed]
+    cosine_bins = (-1.0, -0.5, 0.0, 0.5, 1.0)
+    all_cosines = torch.cat(switch_cosines) if switch_cosines else torch.zeros(0)
+    failing_cosines = cosine_at_failure[failed & ~cosine_at_failure.isnan()]
     success = env.outcomes.success.bool()
     result = {
         "checkpoint": args.checkpoint, "act": args.act, "task": str(cfg.task.name), "overrides": args.override,
@@ -254,6 +283,15 @@ def main() -> None:
                                "other": int((failed & ~held_at_failure & ~released_at_failure).sum())},
         "constraints_at_first_failure": by_constraint,
         "joints_past_threshold_at_first_failure": by_joint,  # joint-position failures only, q at the step's end
+        # joint-velocity failures only: the joint fastest (over its top speed) at the end of the failing control
+        # step, and that speed (the kernel checks every physics substep, so the peak may have passed)
+        "fastest_joint_at_velocity_failure": by_fastest,
+        "speed_over_top_at_velocity_failure": (round(float(recorder.first_qd[on_speed].abs().amax(-1).mean()), 3)
+                                                if on_speed.any() else None),
+        # the cosine z_before . z_after of the skill switch: over all switches before a failure, and at the switch
+        # of the high-level step of each first failure (a failure in the first high-level step has none)
+        "switch_cosine_share": share_by_bin(all_cosines, cosine_bins),
+        "switch_cosine_share_at_failure": share_by_bin(failing_cosines, cosine_bins),
         "abs_yaw_turned_at_failure_rad": float(recorder.first_yaw[failed].abs().mean()) if failed.any() else None,
         "abs_yaw_turned_safe_end_rad": float(recorder.yaw[~failed].abs().mean()) if (~failed).any() else None,
         "success_by_goal_turn_deg": binned_success(success, goal_turn.rad2deg(), (0, 45, 90, 135, 180)),

@@ -11,3 +11,4 @@ reward: distance              # distance: -d(s', g) per control step (the paper'
 goal_observation: absolute    # absolute: the goal; relative: goal minus position; both
 hold_within: null             # HRL: within this fraction of the tolerance at a skill boundary, hold the point where it is (a PD law) instead of a skill (0: off; null: 1.0 for HRL, 0 for SafeRL and raw-torque skills)
 hold_check: boundary          # HRL with a hold: boundary (a hold begins at skill boundaries, what the testbed was measured with) or step (also at the control step the goal is reached)
+max_switch_angle: 180         # HRL: degrees a skill may turn from the one in use at a switch (a farther choice is turned toward it; 180: off, the paper's)

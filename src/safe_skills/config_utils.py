@@ -128,6 +128,11 @@ def _coerce(key: str, value: Any, annotation: Any) -> Any:
     return value
 
 
+KEY_HINTS = {"algo.goal_map": "belongs to algo=hrl, the default of `safe-skills hrl`; +experiment=hrl_goal_map sets it "
+                             "and is for `safe-skills hrl` with algo=hrl"}
+"""Where a key that is unknown here belongs, added to the message that refuses it."""
+
+
 def from_mapping(cls: type[T], mapping: Mapping[str, Any] | Any, prefix: str = "") -> T:
     """Build dataclass ``cls`` from ``mapping``; unknown keys and wrong types raise :class:`ConfigError`.
 
@@ -140,9 +145,10 @@ def from_mapping(cls: type[T], mapping: Mapping[str, Any] | Any, prefix: str = "
     unknown = sorted(set(mapping) - set(fields))
     if unknown:
         where = prefix or cls.__name__
+        belong = "".join(f" ({where}.{k} {KEY_HINTS[f'{where}.{k}']})" for k in unknown if f"{where}.{k}" in KEY_HINTS)
         raise ConfigError(
             f"unknown key(s) {', '.join(f'{where}.{k}' for k in unknown)}; allowed keys of {where}: "
-            + ", ".join(sorted(fields))
+            + ", ".join(sorted(fields)) + belong
         )
     kwargs = {}
     for name, value in mapping.items():

@@ -93,6 +93,9 @@ def validate(cfg: DictConfig) -> list[str]:
     task_settings(cfg.task, env_name(cfg))
     num_steps = cfg.algo.num_steps_per_env
     require(isinstance(num_steps, int) and num_steps >= 1, "algo.num_steps_per_env", num_steps, "an integer >= 1")
+    if name == "saferl" and float(cfg.task.get("max_switch_angle", 180.0)) < 180.0:
+        raise ConfigError(f"task.max_switch_angle={cfg.task.max_switch_angle} is not allowed with algo=saferl: it "
+                          "limits HRL's skill switches, and SafeRL chooses no skills (leave it at 180)")
     if name == "saferl":
         from safe_skills.algorithms.settings import sasd_settings
 
@@ -180,7 +183,8 @@ def build(cfg: DictConfig, run_dir: Path):
         env = HierarchicalSkillEnv(base_env, skills, task, n, reward_scale=float(algo.pop("reward_scale")),
                                    stochastic_skills=bool(algo.pop("stochastic_skills")),
                                    proposals=goal_map == "residual", hold_within=float(task_cfg.hold_within),
-                                   hold_check=task_cfg.hold_check)
+                                   hold_check=task_cfg.hold_check,
+                                   max_switch_angle=float(task_cfg.max_switch_angle))
         algorithm = {"class_name": "PPO", **algo.pop("ppo")}
         if goal_map == "residual":  # PPO with the KL of omega to the map (algo.goal_map.kl_coef)
             algorithm.update({"class_name": "safe_skills.algorithms.residual_ppo:ResidualPPO",
@@ -213,6 +217,9 @@ def build(cfg: DictConfig, run_dir: Path):
     elif name == "hrl":
         why = "task.hold_within=0" if getattr(base_env.unwrapped, "can_hold", False) else "raw torque has no hold action"
         skills_per_episode += f", no hold at the goal ({why})"
+    if name == "hrl" and float(task_cfg.max_switch_angle) < 180.0:
+        skills_per_episode += (f", each skill within {float(task_cfg.max_switch_angle):g} degrees of the one before "
+                               f"(task.max_switch_angle)")
     print(f"[hrl] task {task_cfg.name}: {what}; {base_env.num_envs} worlds on {device} ({threads_note(threads)}); "
           f"episodes of T = {horizon} "
           f"control steps ({source}){skills_per_episode}; reward {task_cfg.reward}, goal observation "

@@ -16,6 +16,7 @@ from rsl_rl.runners import OnPolicyRunner
 from safe_skills.runners.budget import ITERATIONS, MINUTES, TrainingBudget
 from safe_skills.runners.checkpoints import (check_fingerprint, load_checkpoint, point_latest, prune_checkpoints,
                                              save_checkpoint)
+from safe_skills.runners.device_memory import DeviceOutOfMemory, out_of_memory_message
 from safe_skills.runners.finite_guard import FiniteGuard, NanInjection, NonFiniteError, nonfinite_entries
 from safe_skills.runners.progress import Field, TrainingProgress, format_duration, format_number, hidden_output
 from safe_skills.runners.run_logger import RunLogger
@@ -157,6 +158,11 @@ class SASDRunner(OnPolicyRunner):
         except NonFiniteError as err:
             self.progress.close()
             raise NonFiniteError(f"{err}: the run stopped; {self._last_good_checkpoint()}") from None
+        except torch.OutOfMemoryError as err:
+            self.progress.close()
+            where = f"in iteration {self.completed_iterations + 1}"
+            raise DeviceOutOfMemory(f"{out_of_memory_message(err, where)}. The run stopped; "
+                                    f"{self._last_good_checkpoint()}") from None
         finally:
             self._learning = False
             self.progress.close()

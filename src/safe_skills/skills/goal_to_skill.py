@@ -276,9 +276,10 @@ def fit_outcome_model(samples: OutcomeSamples, cfg: GoalToSkillCfg, *, seed: int
         torch.manual_seed(int(seed) + 4243)
         model = SkillOutcomeModel(samples.states.shape[-1], samples.skills.shape[-1], cfg.horizons,
                                   samples.changes.shape[-1], cfg.hidden_dims).to(dev)
-    inputs = torch.cat([train.states, train.skills], dim=-1)
-    model.input_mean.copy_(inputs.mean(0))
-    model.input_std.copy_(inputs.std(0).clamp_min(1e-4) if len(train) > 1 else torch.ones_like(model.input_std))
+    # the input's statistics per part, without a concatenated copy of every sample (4 M samples: 0.7 GB)
+    model.input_mean.copy_(torch.cat([train.states.mean(0), train.skills.mean(0)]))
+    model.input_std.copy_(torch.cat([train.states.std(0), train.skills.std(0)]).clamp_min(1e-4) if len(train) > 1
+                          else torch.ones_like(model.input_std))
     model.output_std.copy_(_spread(train.changes, train.observed.unsqueeze(-1)))
     model.state_change_std.copy_(_spread(train.state_changes, train.observed[:, -1:]))
     optimiser = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)

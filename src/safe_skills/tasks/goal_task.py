@@ -15,7 +15,9 @@ point-mass testbed: what the skills were made to change). Its settings shared by
   robot holds its present posture for the next n steps instead of running a skill (0: off, the paper's set-up;
   ``null``: the method's default, :data:`HRL_HOLD_WITHIN` (1.0) for HRL, 0 for SafeRL and raw-torque skills);
 - ``hold_check``: when such a hold may begin: ``boundary`` (at skill boundaries) or ``step`` (also at the control
-  step the scene comes within, in the middle of a skill).
+  step the scene comes within, in the middle of a skill);
+- ``max_switch_angle``: HRL only: the largest angle (degrees) between a skill and the next on the skill sphere; a
+  choice farther from the skill in use is turned toward it to this angle (180: off, the paper's set-up).
 """
 
 from __future__ import annotations
@@ -57,6 +59,11 @@ class GoalTaskCfg:
     """HRL with a hold: ``boundary``: a hold begins only at a skill boundary; ``step``: also at the control step the
     scene comes within, cutting the skill short."""
 
+    max_switch_angle: float = 180.0
+    """HRL: a chosen skill more than this many degrees from the one in use is turned toward it to this angle, so
+    that the arm is not reversed mid-motion; a world's first skill of an episode, and the first after a hold, are
+    free (180: off)."""
+
     def __post_init__(self) -> None:
         require(self.episode_length is None or 1 <= self.episode_length <= 100000, "task.episode_length",
                 self.episode_length, "an integer in [1, 100000] or null (the env's)")
@@ -66,6 +73,9 @@ class GoalTaskCfg:
         require(self.goal_observation in GOAL_OBSERVATIONS, "task.goal_observation", self.goal_observation,
                 ", ".join(GOAL_OBSERVATIONS))
         require(self.hold_check in HOLD_CHECKS, "task.hold_check", self.hold_check, " or ".join(HOLD_CHECKS))
+        require(isinstance(self.max_switch_angle, (int, float)) and not isinstance(self.max_switch_angle, bool)
+                and math.isfinite(self.max_switch_angle) and 0.0 < self.max_switch_angle <= 180.0,
+                "task.max_switch_angle", self.max_switch_angle, "degrees in (0, 180] (180: off)")
         require(self.hold_within is None or (math.isfinite(self.hold_within) and 0.0 <= self.hold_within <= 1.0),
                 "task.hold_within", self.hold_within, "a fraction of the tolerance in [0, 1] (0: off) or null "
                 "(the method's default: 1.0 for HRL, 0 for SafeRL)")

@@ -16,6 +16,8 @@ These are the paper's measure whatever ``task.reward`` trains on.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from tensordict import TensorDict
 
@@ -154,6 +156,21 @@ class TaskConditionedEnv(ConditionedEnv):
         return self._obs, reward * self.reward_scale, dones, extras
 
 
+def turn_at_most(z_from: torch.Tensor, z_to: torch.Tensor, max_angle: float, free: torch.Tensor) -> torch.Tensor:
+    """(N, d) unit skills: ``z_to`` where it lies within ``max_angle`` (rad) of ``z_from`` or where ``free``; else the
+    unit vector ``max_angle`` from ``z_from`` on the great circle toward ``z_to`` (for ``z_to = -z_from``, toward the
+    axis least aligned with ``z_from``)."""
+    cos = (z_from * z_to).sum(-1, keepdim=True).clamp(-1.0, 1.0)
+    too_far = (cos < math.cos(max_angle)) & ~free.unsqueeze(-1)
+    toward = z_to - cos * z_from
+    axis = torch.nn.functional.one_hot(z_from.abs().argmin(-1), z_from.shape[-1]).to(z_from.dtype)
+    fallback = axis - (axis * z_from).sum(-1, keepdim=True) * z_from
+    toward = torch.where(toward.norm(dim=-1, keepdim=True) < 1e-6, fallback, toward)
+    toward = toward / toward.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+    turned = math.cos(max_angle) * z_from + math.sin(max_angle) * toward
+    return torch.where(too_far, turned, z_to)
+
+
 class HierarchicalSkillEnv(VecEnvWrapper):
     """The task policy's env: an action is a skill, executed for n steps by the frozen skill policy.
 
@@ -177,7 +194,9 @@ class HierarchicalSkillEnv(VecEnvWrapper):
 
     def __init__(self, env, skills: FrozenSkills, task: GoalTask, steps_per_skill: int,
                  reward_scale: float = 1.0, stochastic_skills: bool = False, proposals: bool = False,
-                 hold_within: float = 0.0, hold_check: str = "boundary") -> None:
+                 hold_within: float = 0.0, hold_check: str = "boundary", max_switch_angle: float = 180.0) -> None:
+        if not (0.0 < max_switch_angle <= 180.0):
+            raise ValueError(f"max_switch_angle={max_switch_angle!r}: expected degrees in (0, 180] (180: off)")
         if steps_per_skill < 1 or steps_per_skill > env.max_episode_length:
             raise ValueError(f"steps_per_skill={steps_per_skill} must be in [1, T={env.max_episode_length}]")
         if not (0.0 <= hold_within <= 1.0):
@@ -206,6 +225,9 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         self._hold_anchor: torch.Tensor | None = None
         """What each held world's hold keeps (the env's ``hold_anchor`` when the hold began)."""
         self._was_held = torch.zeros(self.num_envs, dtype=torch.bool, device=dev)
+        self.max_switch_angle = float(max_switch_angle)
+        self._switch_free = torch.ones(self.num_envs, dtype=torch.bool, device=dev)
+        """Worlds whose next skill may be any (a new episode, or a robot held still): no turn limit."""
         self._obs = self._compose(env.get_observations())
 
     def set_skill_prior(self, prior) -> None:
@@ -239,9 +261,11 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         if mask is None:
             self.episode_length_buf.zero_()
             self._was_held.zero_()
+            self._switch_free.fill_(True)
         else:
             self.episode_length_buf.masked_fill_(mask, 0)
             self._was_held.masked_fill_(mask, False)
+            self._switch_free |= mask
 
     def _holds(self, scene: torch.Tensor) -> torch.Tensor:
         """(N,) bool, the worlds that hold during this high-level step (within ``hold_within`` of their goal); a hold
@@ -258,6 +282,8 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         if self.proposals:
             actions = self._proposal + actions
         z = actions / actions.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+        if self.max_switch_angle < 180.0 and self._in_use is not None:
+            z = turn_at_most(self._in_use, z, math.radians(self.max_switch_angle), free=self._switch_free)
         self._in_use = z
         dev = torch.device(self.device)
         total = torch.zeros(self.num_envs, device=dev)
@@ -290,6 +316,7 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         self.episode_length_buf.masked_fill_(ended, 0)
         if held is not None:
             self._was_held = held & ~ended
+        self._switch_free = ended | self._was_held if held is not None else ended
         self._obs = self._compose(env_obs)
         log = {**extras.get("log", {}), **self.outcomes.log(),
                "Task/step_reward": -distance_sum.mean() / self.steps_per_skill}
