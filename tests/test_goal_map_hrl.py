@@ -357,6 +357,25 @@ def test_max_switch_angle_limits_hrl_s_switches_except_after_a_reset(testbed_ski
         hrl.step(-z)
         cos = (hrl._in_use * z).sum(-1)
         assert torch.allclose(cos, torch.full((3,), math.cos(math.radians(45.0))), atol=1e-5)
+        before = hrl._in_use.clone()
         hrl.reset()
-        hrl.step(z)
-        assert torch.allclose(hrl._in_use, z)  # after a reset: free again
+        hrl.step(-before)
+        assert torch.allclose(hrl._in_use, -before)  # after a reset: free again, a reversal goes through
+        # an episode that ends inside a high-level step keeps the limit (the rest of its skill ran into the next
+        # one); one that ends at its last control step does not
+        short = HierarchicalSkillEnv(PointMassEnv(PointMassCfg(num_envs=3, episode_length=6), device="cpu", seed=0),
+                                     skills, PointReachTask(PointTaskCfg(name="reach"), 3, "cpu"), steps_per_skill=4,
+                                     max_switch_angle=45.0)
+        short.step(z)
+        short.step(-z)  # control steps 5-8: the episode of 6 ends at the 2nd of them
+        limited = short._in_use.clone()
+        short.step(-limited)
+        assert torch.allclose((short._in_use * limited).sum(-1), torch.full((3,), math.cos(math.radians(45.0))),
+                              atol=1e-5)
+        exact = HierarchicalSkillEnv(PointMassEnv(PointMassCfg(num_envs=3, episode_length=8), device="cpu", seed=0),
+                                     skills, PointReachTask(PointTaskCfg(name="reach"), 3, "cpu"), steps_per_skill=4,
+                                     max_switch_angle=45.0)
+        exact.step(z)
+        exact.step(z)  # the episode of 8 ends at the last control step
+        exact.step(-z)
+        assert torch.allclose(exact._in_use, -z)

@@ -173,7 +173,7 @@ def main() -> None:
                 known = sorted(p.stem for p in (ROOT / "conf" / "task").glob("*.yaml"))
                 raise SystemExit(f"hrl_failures: --task {args.task!r}: expected one of {', '.join(known)}")
             task = OmegaConf.load(task_file)
-            for key in ("steps_per_skill", "episode_length", "hold_within", "hold_check"):
+            for key in ("steps_per_skill", "episode_length", "hold_within", "hold_check", "max_switch_angle"):
                 task[key] = cfg.task.get(key, task.get(key))
             cfg.task = task
         for item in args.override:
@@ -232,15 +232,17 @@ def main() -> None:
             else:
                 action = actor(obs, stochastic_output=args.act == "sample")
             failed_before = recorder.first_step >= 0
+            live_before = ~recorder.episode_over
             scene = recorder.get_observations()[recorder.unwrapped.discovery_group]
             held_now = env.task.success(scene, env.hold_within) if holding else torch.zeros_like(held_before)
             obs, _, _, _ = env.step(action)
             new = (recorder.first_step >= 0) & ~failed_before
             z = env._in_use
-            if previous_z is not None:
-                cosine = (previous_z * z).sum(-1)
-                switch_cosines.append(cosine[~failed_before & ~recorder.episode_over])
-                cosine_at_failure = torch.where(new, cosine, cosine_at_failure)
+            if previous_z is not None:  # switches between skills that ran: not into, during or out of a hold
+                cosine = (previous_z * z).sum(-1).clamp(-1.0, 1.0)
+                ran = live_before & ~failed_before & ~held_now & ~held_before
+                switch_cosines.append(cosine[ran])
+                cosine_at_failure = torch.where(new & ran, cosine, cosine_at_failure)
             previous_z = z.clone()
             held_at_failure |= new & held_now
             released_at_failure |= new & held_before & ~held_now
@@ -288,8 +290,9 @@ def main() -> None:
         "fastest_joint_at_velocity_failure": by_fastest,
         "speed_over_top_at_velocity_failure": (round(float(recorder.first_qd[on_speed].abs().amax(-1).mean()), 3)
                                                 if on_speed.any() else None),
-        # the cosine z_before . z_after of the skill switch: over all switches before a failure, and at the switch
-        # of the high-level step of each first failure (a failure in the first high-level step has none)
+        # the cosine z_before . z_after of the skill switch, between skills that ran (no hold at the boundary before
+        # or after): over all such switches of each first episode up to its first failure, and at the switch of the
+        # high-level step of each first failure (none for a failure in the first high-level step or around a hold)
         "switch_cosine_share": share_by_bin(all_cosines, cosine_bins),
         "switch_cosine_share_at_failure": share_by_bin(failing_cosines, cosine_bins),
         "abs_yaw_turned_at_failure_rad": float(recorder.first_yaw[failed].abs().mean()) if failed.any() else None,

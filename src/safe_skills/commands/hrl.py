@@ -220,6 +220,10 @@ def build(cfg: DictConfig, run_dir: Path):
     if name == "hrl" and float(task_cfg.max_switch_angle) < 180.0:
         skills_per_episode += (f", each skill within {float(task_cfg.max_switch_angle):g} degrees of the one before "
                                f"(task.max_switch_angle)")
+    if name == "hrl" and horizon % n:
+        print(f"[hrl] note: T = {horizon} is not a multiple of n = {n}: each episode's last skill runs "
+              f"{horizon % n} of its {n} control steps and the rest run into the next episode (choose "
+              f"task.episode_length or task.steps_per_skill so that n divides T)", flush=True)
     print(f"[hrl] task {task_cfg.name}: {what}; {base_env.num_envs} worlds on {device} ({threads_note(threads)}); "
           f"episodes of T = {horizon} "
           f"control steps ({source}){skills_per_episode}; reward {task_cfg.reward}, goal observation "

@@ -61,8 +61,8 @@ class GoalTaskCfg:
 
     max_switch_angle: float = 180.0
     """HRL: a chosen skill more than this many degrees from the one in use is turned toward it to this angle, so
-    that the arm is not reversed mid-motion; a world's first skill of an episode, and the first after a hold, are
-    free (180: off)."""
+    that the arm is not reversed mid-motion; a world's first skill of an episode that began at a skill boundary,
+    and its first after a hold that lasted to a boundary, are free (180: off)."""
 
     def __post_init__(self) -> None:
         require(self.episode_length is None or 1 <= self.episode_length <= 100000, "task.episode_length",

@@ -160,14 +160,17 @@ def turn_at_most(z_from: torch.Tensor, z_to: torch.Tensor, max_angle: float, fre
     """(N, d) unit skills: ``z_to`` where it lies within ``max_angle`` (rad) of ``z_from`` or where ``free``; else the
     unit vector ``max_angle`` from ``z_from`` on the great circle toward ``z_to`` (for ``z_to = -z_from``, toward the
     axis least aligned with ``z_from``)."""
+    if z_from.shape[-1] < 2:
+        raise ValueError("a limit on the switch angle needs skills of at least 2 dimensions")
     cos = (z_from * z_to).sum(-1, keepdim=True).clamp(-1.0, 1.0)
     too_far = (cos < math.cos(max_angle)) & ~free.unsqueeze(-1)
     toward = z_to - cos * z_from
     axis = torch.nn.functional.one_hot(z_from.abs().argmin(-1), z_from.shape[-1]).to(z_from.dtype)
-    fallback = axis - (axis * z_from).sum(-1, keepdim=True) * z_from
-    toward = torch.where(toward.norm(dim=-1, keepdim=True) < 1e-6, fallback, toward)
+    toward = torch.where(toward.norm(dim=-1, keepdim=True) < 1e-3, axis, toward)  # (nearly) antipodal: any axis
+    toward = toward - (toward * z_from).sum(-1, keepdim=True) * z_from  # orthogonal to z_from, once more exactly
     toward = toward / toward.norm(dim=-1, keepdim=True).clamp_min(1e-8)
     turned = math.cos(max_angle) * z_from + math.sin(max_angle) * toward
+    turned = turned / turned.norm(dim=-1, keepdim=True).clamp_min(1e-8)
     return torch.where(too_far, turned, z_to)
 
 
@@ -197,6 +200,9 @@ class HierarchicalSkillEnv(VecEnvWrapper):
                  hold_within: float = 0.0, hold_check: str = "boundary", max_switch_angle: float = 180.0) -> None:
         if not (0.0 < max_switch_angle <= 180.0):
             raise ValueError(f"max_switch_angle={max_switch_angle!r}: expected degrees in (0, 180] (180: off)")
+        if max_switch_angle < 180.0 and skills.skill_dim < 2:
+            raise ValueError(f"task.max_switch_angle={max_switch_angle:g} needs skills of at least 2 dimensions "
+                             f"(these have {skills.skill_dim}): leave it at 180")
         if steps_per_skill < 1 or steps_per_skill > env.max_episode_length:
             raise ValueError(f"steps_per_skill={steps_per_skill} must be in [1, T={env.max_episode_length}]")
         if not (0.0 <= hold_within <= 1.0):
@@ -294,13 +300,16 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         group = self._state.group
         held = self._holds(env_obs[group]) if self.hold_within > 0 else None
         extras: dict = {}
-        for _ in range(self.steps_per_skill):
+        still_at_end = torch.zeros(self.num_envs, dtype=torch.bool, device=dev)
+        for k in range(self.steps_per_skill):
             low_action = self.skills.act(env_obs["policy"], z, stochastic=self.stochastic_skills)
             if held is not None:
                 hold = self.env.unwrapped.hold_actions(self._hold_anchor)
                 low_action = torch.where((held & ~ended).unsqueeze(-1), hold, low_action)
             env_obs, _, dones, extras = self.env.step(low_action)
             done = dones.to(torch.bool)
+            if k == self.steps_per_skill - 1:  # the robot is still, or a fresh episode begins: the next skill is free
+                still_at_end = done | ((held & ~ended) if held is not None else still_at_end)
             live = ~ended
             reward, distance = self._state.after_step(extras[f"next_{group}"], done, env_obs[group], live)
             total += reward * live
@@ -316,7 +325,9 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         self.episode_length_buf.masked_fill_(ended, 0)
         if held is not None:
             self._was_held = held & ~ended
-        self._switch_free = ended | self._was_held if held is not None else ended
+        # free: a new episode from the next step on, or a robot held during this step's last control step (a world
+        # whose episode ended earlier in this step has the rest of this skill in its new one: still limited)
+        self._switch_free = still_at_end
         self._obs = self._compose(env_obs)
         log = {**extras.get("log", {}), **self.outcomes.log(),
                "Task/step_reward": -distance_sum.mean() / self.steps_per_skill}
