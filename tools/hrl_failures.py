@@ -106,12 +106,16 @@ def goal_sizes(env) -> tuple[torch.Tensor, torch.Tensor | None]:
     return turn, (offset.norm(dim=-1) if offset is not None else None)
 
 
+def bin_masks(values: torch.Tensor, edges: tuple[float, ...]):
+    """(lo, hi, mask) per bin ``[edges[i], edges[i+1])`` of ``values`` (the last bin closed)."""
+    for i, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
+        yield lo, hi, (values >= lo) & ((values <= hi) if i == len(edges) - 2 else (values < hi))
+
+
 def binned_success(success: torch.Tensor, size: torch.Tensor, edges: tuple[float, ...]) -> dict[str, dict]:
     """Success rate and episode count per bin ``[edges[i], edges[i+1])`` of ``size`` (the last bin closed)."""
     out = {}
-    for i, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
-        last = i == len(edges) - 2
-        here = (size >= lo) & ((size <= hi) if last else (size < hi))
+    for lo, hi, here in bin_masks(size, edges):
         count = int(here.sum())
         out[f"{lo:g}-{hi:g}"] = {"episodes": count,
                                  "success_rate": float(success[here].float().mean()) if count else None}
@@ -121,8 +125,7 @@ def binned_success(success: torch.Tensor, size: torch.Tensor, edges: tuple[float
 def share_by_bin(values: torch.Tensor, edges: tuple[float, ...]) -> dict[str, float | None]:
     """The share of ``values`` in each bin ``[edges[i], edges[i+1])`` (the last bin closed), and their count."""
     out: dict[str, float | None] = {"count": int(values.numel())}
-    for i, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
-        here = (values >= lo) & ((values <= hi) if i == len(edges) - 2 else (values < hi))
+    for lo, hi, here in bin_masks(values, edges):
         out[f"{lo:g} to {hi:g}"] = round(float(here.float().mean()), 4) if values.numel() else None
     return out
 

@@ -58,7 +58,9 @@ def _task(command: str):
 
         from safe_skills.commands.console import console_log, quiet_third_party_logging
         from safe_skills.commands.run_dir import discard_run_dir, holds_results
-        from safe_skills.runners.device_memory import DeviceOutOfMemory, is_out_of_memory, out_of_memory_message
+        import torch
+
+        from safe_skills.runners.device_memory import DeviceOutOfMemory, out_of_memory_message
         from safe_skills.runners.finite_guard import NonFiniteError
         from safe_skills.runners.stop_signals import exit_code_of, stopped_by
 
@@ -91,13 +93,12 @@ def _task(command: str):
             except OSError as err:
                 code, message = EXIT_FAILED, str(err)
                 print(f"safe-skills {command}: error: {err}", file=sys.stderr, flush=True)
+            except torch.OutOfMemoryError as err:  # outside a training loop (the env's build, a map's fit)
+                code, message = EXIT_FAILED, out_of_memory_message(err)
+                print(f"safe-skills {command}: error: {message}", file=sys.stderr, flush=True)
             except Exception as err:  # a bug: keep the traceback, mark the directory
-                if is_out_of_memory(err):  # outside a training loop (building the env, fitting a map): no progress
-                    code, message = EXIT_FAILED, out_of_memory_message(err)
-                    print(f"safe-skills {command}: error: {message}", file=sys.stderr, flush=True)
-                else:
-                    discard_run_dir(run_dir, fresh, f"{type(err).__name__}: {err}", _state["created_root"])
-                    raise
+                discard_run_dir(run_dir, fresh, f"{type(err).__name__}: {err}", _state["created_root"])
+                raise
         if code:
             interrupted = code > 128
             done = discard_run_dir(run_dir, fresh, message, _state["created_root"], mark=not interrupted)

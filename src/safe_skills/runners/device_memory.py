@@ -7,8 +7,6 @@ lower it; a run stopped inside its training loop also names its last good checkp
 
 from __future__ import annotations
 
-import torch
-
 ADVICE = ("the card's memory is shared by every process on it (nvidia-smi lists them): run fewer processes side by "
           "side, or lower env.num_envs, or, for the learned goal-to-skill map, algo.goal_map.learned.steps and "
           "algo.goal_map.learned.batch_size")
@@ -16,11 +14,6 @@ ADVICE = ("the card's memory is shared by every process on it (nvidia-smi lists 
 
 class DeviceOutOfMemory(Exception):
     """The accelerator ran out of memory; the message is meant for the user as it is."""
-
-
-def is_out_of_memory(err: BaseException) -> bool:
-    """Whether ``err`` is torch's out-of-memory error (CUDA or another accelerator)."""
-    return isinstance(err, torch.OutOfMemoryError)
 
 
 def out_of_memory_message(err: BaseException, where: str = "") -> str:
