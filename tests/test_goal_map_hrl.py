@@ -379,3 +379,97 @@ def test_max_switch_angle_limits_hrl_s_switches_except_after_a_reset(testbed_ski
         exact.step(z)  # the episode of 8 ends at the last control step
         exact.step(-z)
         assert torch.allclose(exact._in_use, -z)
+
+
+def test_along_great_circle_goes_from_one_skill_to_the_other_at_the_fraction_s_angle():
+    import math
+
+    from safe_skills.tasks.task_env import along_great_circle
+
+    gen = torch.Generator().manual_seed(0)
+    z_from = torch.nn.functional.normalize(torch.randn(400, 4, generator=gen), dim=-1)
+    z_to = torch.nn.functional.normalize(torch.randn(400, 4, generator=gen), dim=-1)
+    z_to[0] = -z_from[0]  # a reversal: through the axis least aligned with z_from
+    z_to[1] = z_from[1]  # no switch
+    full = torch.acos((z_from * z_to).sum(-1).clamp(-1, 1))
+    assert torch.allclose(along_great_circle(z_from, z_to, 0.0), z_from, atol=1e-5)
+    assert torch.allclose(along_great_circle(z_from, z_to, 1.0), z_to, atol=1e-5)
+    for fraction in (1 / 3, 2 / 3):  # a repeated skill stays itself
+        assert torch.allclose(along_great_circle(z_from[1:2], z_to[1:2], fraction), z_from[1:2], atol=1e-6)
+    for fraction in (0.25, 0.5, 2 / 3):
+        out = along_great_circle(z_from, z_to, fraction)
+        assert torch.allclose(out.norm(dim=-1), torch.ones(400), atol=1e-5)
+        from_start = torch.acos((z_from * out).sum(-1).clamp(-1, 1))
+        to_end = torch.acos((out * z_to).sum(-1).clamp(-1, 1))
+        assert torch.allclose(from_start, fraction * full, atol=1e-3)  # on the great circle: the two arcs add up
+        assert torch.allclose(from_start + to_end, full, atol=1e-3)
+    assert math.isclose(float(torch.acos((z_from[0] * along_great_circle(z_from, z_to, 0.5)[0]).sum())), math.pi / 2,
+                        abs_tol=1e-3)
+    with pytest.raises(ValueError, match="at least 2 dimensions"):
+        along_great_circle(torch.ones(3, 1), -torch.ones(3, 1), 0.5)
+
+
+class _SkillsSeen(torch.nn.Module):
+    """The real frozen skills, recording the skill of every control step they execute."""
+
+    def __init__(self, inner):
+        super().__init__()
+        self.inner, self.skill_dim, self.seen = inner, inner.skill_dim, []
+
+    def act(self, state, skill, stochastic=False):
+        self.seen.append(skill.clone())
+        return self.inner.act(state, skill, stochastic)
+
+
+def test_switch_blend_steps_run_a_new_skill_s_first_steps_on_the_way_from_the_old_one(testbed_skills):
+    """task.switch_blend_steps = m: control step k < m of a switched skill runs (k + 1) / (m + 1) of the way along the
+    great circle from the skill in use; the rest, and the first skill of an episode, run the chosen skill."""
+    import math
+
+    from safe_skills.envs.pointmass import PointMassCfg, PointMassEnv
+    from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
+    from safe_skills.tasks.point_tasks import PointReachTask, PointTaskCfg
+    from safe_skills.tasks.task_env import HierarchicalSkillEnv
+
+    skills = _SkillsSeen(FrozenSkills(read_skill_checkpoint(testbed_skills), "cpu"))
+
+    def hrl_env(**kw):
+        return HierarchicalSkillEnv(PointMassEnv(PointMassCfg(num_envs=3), device="cpu", seed=0), skills,
+                                    PointReachTask(PointTaskCfg(name="reach"), 3, "cpu"), steps_per_skill=4, **kw)
+
+    for bad in (4, -1):
+        with pytest.raises(ValueError, match="switch_blend_steps"):
+            hrl_env(switch_blend_steps=bad)
+    hrl = hrl_env(switch_blend_steps=2)
+    z = torch.nn.functional.normalize(torch.randn(3, skills.skill_dim, generator=torch.Generator().manual_seed(0)), dim=-1)
+
+    def angles_from(reference):
+        return [torch.rad2deg(torch.acos((s * reference).sum(-1).clamp(-1, 1))) for s in skills.seen]
+
+    with torch.inference_mode():
+        hrl.step(z)  # the episode's first skill: free, every control step on z
+        assert all(torch.allclose(s, z) for s in skills.seen)
+        skills.seen.clear()
+        hrl.step(-z)  # a reversal: 60 and 120 degrees on the way, then -z
+        got = angles_from(z)
+        for k, expected in enumerate((60.0, 120.0, 180.0, 180.0)):
+            assert torch.allclose(got[k], torch.full((3,), expected), atol=0.05), (k, got[k])
+        assert torch.allclose(hrl._in_use, -z)  # the skill in use is the chosen one, not a blend
+        skills.seen.clear()
+        hrl.reset(torch.tensor([True, False, False]))
+        hrl.step(z)  # after a reset: world 0 free again, worlds 1 and 2 blended from -z
+        got = angles_from(-z)
+        for k, expected in enumerate((60.0, 120.0, 180.0, 180.0)):
+            assert torch.allclose(got[k][0], torch.tensor(180.0), atol=0.05), (k, got[k])
+            assert torch.allclose(got[k][1:], torch.full((2,), expected), atol=0.05), (k, got[k])
+        with pytest.raises(ValueError, match="switch_blend_steps"):
+            hrl_env(switch_blend_steps=True)
+        # with a switch limit the blend goes to the limited skill: 45 degrees in thirds
+        limited = hrl_env(switch_blend_steps=2, max_switch_angle=45.0)
+        limited.step(z)
+        skills.seen.clear()
+        limited.step(-z)
+        got = angles_from(z)
+        for k, expected in enumerate((15.0, 30.0, 45.0, 45.0)):
+            assert torch.allclose(got[k], torch.full((3,), expected), atol=0.05), (k, got[k])
+        assert torch.allclose((limited._in_use * z).sum(-1), torch.full((3,), math.cos(math.radians(45.0))), atol=1e-5)

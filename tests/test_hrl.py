@@ -339,6 +339,24 @@ def test_the_horizons_and_the_goal_map_preset_compose_as_documented(skill_checkp
         validate(composed("task=pose", "algo=saferl", "task.max_switch_angle=90"))
     with pytest.raises(ConfigError, match=r"task.max_switch_angle=0.*degrees in \(0, 180\]"):
         validate(composed("task=pose", "task.max_switch_angle=0", f"skills={skill_checkpoint}"))
+    # the blend of a switch: HRL's, shorter than a skill (n = 10: pose's task.steps_per_skill; null: the skills'
+    # n_train, 10 for these skills)
+    assert composed("task=pose").task.switch_blend_steps == 0
+    with pytest.raises(ConfigError, match=r"task.switch_blend_steps=10 is not allowed: expected an integer in \[0, n\) "
+                                          r"with n = 10 control steps per skill"):
+        validate(composed("task=pose", "task.steps_per_skill=null", "task.switch_blend_steps=10",
+                          f"skills={skill_checkpoint}"))
+    validate(composed("task=pose", "task.switch_blend_steps=9", f"skills={skill_checkpoint}"))
+    with pytest.raises(ConfigError, match=r"task.switch_blend_steps=10 is not allowed: expected an integer in \[0, n\) "
+                                          r"with n = task.steps_per_skill = 10"):
+        validate(composed("task=pose", "task.switch_blend_steps=10", f"skills={skill_checkpoint}"))
+    with pytest.raises(ConfigError, match=r"task.switch_blend_steps=5 is not allowed"):
+        validate(composed("task=pose", "+experiment=hrl_goal_map", "task.switch_blend_steps=5",
+                          f"skills={skill_checkpoint}"))
+    with pytest.raises(ConfigError, match=r"task.switch_blend_steps=2 is not allowed with algo=saferl"):
+        validate(composed("task=pose", "algo=saferl", "task.switch_blend_steps=2"))
+    with pytest.raises(ConfigError, match=r"task.switch_blend_steps=True is not allowed"):
+        validate(composed("task=pose", "task.switch_blend_steps=true", f"skills={skill_checkpoint}"))
 
 
 def test_hrl_training_leaves_the_skill_policy_unchanged(skill_checkpoint, tmp_path):

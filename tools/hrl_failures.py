@@ -21,7 +21,8 @@ four bins: 5 cm wide, the last to 22 cm, past the corner of the +-15 cm square).
 does not exist here. ``--override`` changes a setting of the run's config for this rollout (a downstream set-up
 choice such as ``task.hold_within=0.5``; the checkpoint's networks and map are kept). ``--task`` (with ``--act prior``)
 follows another task's goals with the checkpoint's map: the task section of ``conf/task/NAME.yaml``, with the run's
-``steps_per_skill``, ``episode_length``, ``hold_within`` and ``hold_check`` (then ``--override``); omega's networks, which
+``steps_per_skill``, ``episode_length``, ``hold_within``, ``hold_check``, ``max_switch_angle`` and
+``switch_blend_steps`` (then ``--override``); omega's networks, which
 were trained for the run's own task, are not loaded; ``--act sample`` with ``--task`` samples omega as a residual run
 starts (no correction, its std ``algo.goal_map.std``): the first iteration's episodes. The map is the same for every box task (it predicts the box's
 motion under each skill), so a map fitted at GPU scale for one task measures the map and the hold on the others.
@@ -176,7 +177,8 @@ def main() -> None:
                 known = sorted(p.stem for p in (ROOT / "conf" / "task").glob("*.yaml"))
                 raise SystemExit(f"hrl_failures: --task {args.task!r}: expected one of {', '.join(known)}")
             task = OmegaConf.load(task_file)
-            for key in ("steps_per_skill", "episode_length", "hold_within", "hold_check", "max_switch_angle"):
+            for key in ("steps_per_skill", "episode_length", "hold_within", "hold_check", "max_switch_angle",
+                        "switch_blend_steps"):
                 task[key] = cfg.task.get(key, task.get(key))
             cfg.task = task
         for item in args.override:

@@ -14,3 +14,4 @@ goal_observation: absolute    # absolute: the goal (the paper's omega(z|s,g)); r
 hold_within: null             # HRL: within this fraction of the tolerance at a skill boundary, hold the present posture for n steps instead of a skill (0: off, the paper's; null: 1.0 for HRL, 0 for SafeRL and raw-torque skills)
 hold_check: step              # HRL with a hold: step (a hold may begin at the control step the goal is reached) or boundary (only at skill boundaries, the GPU runs before 2026-12-23)
 max_switch_angle: 180         # HRL: degrees a skill may turn from the one in use at a switch (a farther choice is turned toward it; 180: off, the paper's)
+switch_blend_steps: 0         # HRL: the first m control steps of a new skill run on skills on the way from the one in use to it (m < n; 0: off, the paper's)

@@ -12,3 +12,4 @@ goal_observation: absolute    # absolute: the goal; relative: goal minus positio
 hold_within: null             # HRL: within this fraction of the tolerance at a skill boundary, hold the point where it is (a PD law) instead of a skill (0: off; null: 1.0 for HRL, 0 for SafeRL and raw-torque skills)
 hold_check: boundary          # HRL with a hold: boundary (a hold begins at skill boundaries, what the testbed was measured with) or step (also at the control step the goal is reached)
 max_switch_angle: 180         # HRL: degrees a skill may turn from the one in use at a switch (a farther choice is turned toward it; 180: off, the paper's)
+switch_blend_steps: 0         # HRL: the first m control steps of a new skill run on skills on the way from the one in use to it (m < n; 0: off, the paper's)

@@ -78,6 +78,17 @@ def with_hold_within(cfg: DictConfig) -> DictConfig:
     return cfg
 
 
+def check_switch_settings(task_cfg, steps_per_skill: int, skill_dim: int) -> None:
+    """Refuse ``task.switch_blend_steps`` >= n, and a switch limit or blend on 1-D skills (no great circle)."""
+    blend = int(task_cfg.switch_blend_steps)
+    require(0 <= blend < steps_per_skill, "task.switch_blend_steps", blend,
+            f"an integer in [0, n) with n = {steps_per_skill} control steps per skill (0: off)")
+    for key, off in (("max_switch_angle", 180.0), ("switch_blend_steps", 0)):
+        if skill_dim < 2 and float(getattr(task_cfg, key)) != off:
+            raise ConfigError(f"task.{key}={getattr(task_cfg, key)} is not allowed with skills of {skill_dim} dimension: "
+                              f"it acts on the great circle between skills (leave it at {off:g})")
+
+
 def validate(cfg: DictConfig) -> list[str]:
     """Every check that needs no simulator (run before the run directory is made, and by :func:`run`).
     Returns the settings that differ from the resume checkpoint's where ``resume_allow_changes`` lets them."""
@@ -96,6 +107,9 @@ def validate(cfg: DictConfig) -> list[str]:
     if name == "saferl" and float(cfg.task.get("max_switch_angle", 180.0)) < 180.0:
         raise ConfigError(f"task.max_switch_angle={cfg.task.max_switch_angle} is not allowed with algo=saferl: it "
                           "limits HRL's skill switches, and SafeRL chooses no skills (leave it at 180)")
+    if name == "saferl" and int(cfg.task.get("switch_blend_steps", 0)) != 0:
+        raise ConfigError(f"task.switch_blend_steps={cfg.task.switch_blend_steps} is not allowed with algo=saferl: it "
+                          "blends HRL's skill switches, and SafeRL chooses no skills (leave it at 0)")
     if name == "saferl":
         from safe_skills.algorithms.settings import sasd_settings
 
@@ -113,7 +127,10 @@ def validate(cfg: DictConfig) -> list[str]:
         from safe_skills.skills.skill_policy import read_skill_checkpoint
 
         goal_map_settings(cfg.algo.get("goal_map"))
-        cfg, _ = with_skill_control(cfg, read_skill_checkpoint(cfg.skills).run_config)
+        ckpt = read_skill_checkpoint(cfg.skills)
+        cfg, _ = with_skill_control(cfg, ckpt.run_config)
+        check_switch_settings(task_settings(cfg.task, env_name(cfg)),
+                              int(cfg.task.steps_per_skill or ckpt.steps_per_skill), ckpt.skill_dim)
     cfg = with_hold_within(cfg)
     if not cfg.resume:
         return []
@@ -153,6 +170,8 @@ def build(cfg: DictConfig, run_dir: Path):
         cfg, control_changes = with_skill_control(cfg, ckpt.run_config)
         if control_changes:
             print("[hrl] the skills' action law, from their checkpoint: " + "; ".join(control_changes), flush=True)
+        check_switch_settings(task_settings(cfg.task, env_name(cfg)),
+                              int(cfg.task.steps_per_skill or ckpt.steps_per_skill), ckpt.skill_dim)
     cfg = with_hold_within(cfg)
     algo = OmegaConf.to_container(cfg.algo, resolve=True)
     name = algo.pop("name", None)
@@ -184,7 +203,8 @@ def build(cfg: DictConfig, run_dir: Path):
                                    stochastic_skills=bool(algo.pop("stochastic_skills")),
                                    proposals=goal_map == "residual", hold_within=float(task_cfg.hold_within),
                                    hold_check=task_cfg.hold_check,
-                                   max_switch_angle=float(task_cfg.max_switch_angle))
+                                   max_switch_angle=float(task_cfg.max_switch_angle),
+                                   switch_blend_steps=int(task_cfg.switch_blend_steps))
         algorithm = {"class_name": "PPO", **algo.pop("ppo")}
         if goal_map == "residual":  # PPO with the KL of omega to the map (algo.goal_map.kl_coef)
             algorithm.update({"class_name": "safe_skills.algorithms.residual_ppo:ResidualPPO",
@@ -220,6 +240,9 @@ def build(cfg: DictConfig, run_dir: Path):
     if name == "hrl" and float(task_cfg.max_switch_angle) < 180.0:
         skills_per_episode += (f", each skill within {float(task_cfg.max_switch_angle):g} degrees of the one before "
                                f"(task.max_switch_angle)")
+    if name == "hrl" and int(task_cfg.switch_blend_steps) > 0:
+        skills_per_episode += (f", each switch blended over {int(task_cfg.switch_blend_steps) + 1} control steps "
+                               f"(task.switch_blend_steps)")
     if name == "hrl" and horizon % n:
         print(f"[hrl] note: T = {horizon} is not a multiple of n = {n}: each episode's last skill runs "
               f"{horizon % n} of its {n} control steps and the rest run into the next episode (choose "

@@ -17,7 +17,9 @@ point-mass testbed: what the skills were made to change). Its settings shared by
 - ``hold_check``: when such a hold may begin: ``boundary`` (at skill boundaries) or ``step`` (also at the control
   step the scene comes within, in the middle of a skill);
 - ``max_switch_angle``: HRL only: the largest angle (degrees) between a skill and the next on the skill sphere; a
-  choice farther from the skill in use is turned toward it to this angle (180: off, the paper's set-up).
+  choice farther from the skill in use is turned toward it to this angle (180: off, the paper's set-up);
+- ``switch_blend_steps``: HRL only: the first m control steps of a new skill run on skills along the great circle
+  from the one in use to it, so the arm's equilibrium moves over m + 1 steps instead of one (0: off, the paper's).
 """
 
 from __future__ import annotations
@@ -64,6 +66,11 @@ class GoalTaskCfg:
     that the arm is not reversed mid-motion; a world's first skill of an episode that began at a skill boundary,
     and its first after a hold that lasted to a boundary, are free (180: off)."""
 
+    switch_blend_steps: int = 0
+    """HRL: at a switch the first m control steps of the new skill run on skills (k + 1) / (m + 1) of the way from
+    the one in use to it on the great circle (after ``max_switch_angle``); free where that limit is free; m < n
+    (0: off)."""
+
     def __post_init__(self) -> None:
         require(self.episode_length is None or 1 <= self.episode_length <= 100000, "task.episode_length",
                 self.episode_length, "an integer in [1, 100000] or null (the env's)")
@@ -76,6 +83,13 @@ class GoalTaskCfg:
         require(isinstance(self.max_switch_angle, (int, float)) and not isinstance(self.max_switch_angle, bool)
                 and math.isfinite(self.max_switch_angle) and 0.0 < self.max_switch_angle <= 180.0,
                 "task.max_switch_angle", self.max_switch_angle, "degrees in (0, 180] (180: off)")
+        require(isinstance(self.switch_blend_steps, int) and not isinstance(self.switch_blend_steps, bool)
+                and 0 <= self.switch_blend_steps and (self.steps_per_skill is None
+                                                      or self.switch_blend_steps < self.steps_per_skill),
+                "task.switch_blend_steps", self.switch_blend_steps,
+                "an integer in [0, n) with n = " + (f"task.steps_per_skill = {self.steps_per_skill}"
+                                                    if self.steps_per_skill is not None else "the skills' n_train")
+                + " (0: off)")
         require(self.hold_within is None or (math.isfinite(self.hold_within) and 0.0 <= self.hold_within <= 1.0),
                 "task.hold_within", self.hold_within, "a fraction of the tolerance in [0, 1] (0: off) or null "
                 "(the method's default: 1.0 for HRL, 0 for SafeRL)")

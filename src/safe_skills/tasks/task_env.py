@@ -156,6 +156,16 @@ class TaskConditionedEnv(ConditionedEnv):
         return self._obs, reward * self.reward_scale, dones, extras
 
 
+def _unit_tangent(z_from: torch.Tensor, z_to: torch.Tensor, cos: torch.Tensor) -> torch.Tensor:
+    """(N, d) unit vectors orthogonal to ``z_from``, on the great circle from it toward ``z_to`` (for ``z_to`` =
+    -``z_from``, toward the axis least aligned with ``z_from``)."""
+    toward = z_to - cos * z_from
+    axis = torch.nn.functional.one_hot(z_from.abs().argmin(-1), z_from.shape[-1]).to(z_from.dtype)
+    toward = torch.where(toward.norm(dim=-1, keepdim=True) < 1e-3, axis, toward)  # (nearly) antipodal: any axis
+    toward = toward - (toward * z_from).sum(-1, keepdim=True) * z_from  # orthogonal to z_from, once more exactly
+    return toward / toward.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+
+
 def turn_at_most(z_from: torch.Tensor, z_to: torch.Tensor, max_angle: float, free: torch.Tensor) -> torch.Tensor:
     """(N, d) unit skills: ``z_to`` where it lies within ``max_angle`` (rad) of ``z_from`` or where ``free``; else the
     unit vector ``max_angle`` from ``z_from`` on the great circle toward ``z_to`` (for ``z_to = -z_from``, toward the
@@ -164,14 +174,21 @@ def turn_at_most(z_from: torch.Tensor, z_to: torch.Tensor, max_angle: float, fre
         raise ValueError("a limit on the switch angle needs skills of at least 2 dimensions")
     cos = (z_from * z_to).sum(-1, keepdim=True).clamp(-1.0, 1.0)
     too_far = (cos < math.cos(max_angle)) & ~free.unsqueeze(-1)
-    toward = z_to - cos * z_from
-    axis = torch.nn.functional.one_hot(z_from.abs().argmin(-1), z_from.shape[-1]).to(z_from.dtype)
-    toward = torch.where(toward.norm(dim=-1, keepdim=True) < 1e-3, axis, toward)  # (nearly) antipodal: any axis
-    toward = toward - (toward * z_from).sum(-1, keepdim=True) * z_from  # orthogonal to z_from, once more exactly
-    toward = toward / toward.norm(dim=-1, keepdim=True).clamp_min(1e-8)
-    turned = math.cos(max_angle) * z_from + math.sin(max_angle) * toward
+    turned = math.cos(max_angle) * z_from + math.sin(max_angle) * _unit_tangent(z_from, z_to, cos)
     turned = turned / turned.norm(dim=-1, keepdim=True).clamp_min(1e-8)
     return torch.where(too_far, turned, z_to)
+
+
+def along_great_circle(z_from: torch.Tensor, z_to: torch.Tensor, fraction: float) -> torch.Tensor:
+    """(N, d) unit skills ``fraction`` of the way from ``z_from`` to ``z_to`` on the great circle through them
+    (0: ``z_from``, 1: ``z_to``; for ``z_to = -z_from`` through the axis least aligned with ``z_from``)."""
+    if z_from.shape[-1] < 2:
+        raise ValueError("a blend between skills needs skills of at least 2 dimensions")
+    cos = (z_from * z_to).sum(-1, keepdim=True).clamp(-1.0, 1.0)
+    sin = (z_to - cos * z_from).norm(dim=-1, keepdim=True)
+    angle = torch.atan2(sin, cos) * float(fraction)  # exact at 0 and pi, where acos(cos) is not in float32
+    blended = torch.cos(angle) * z_from + torch.sin(angle) * _unit_tangent(z_from, z_to, cos)
+    return blended / blended.norm(dim=-1, keepdim=True).clamp_min(1e-8)
 
 
 class HierarchicalSkillEnv(VecEnvWrapper):
@@ -193,16 +210,30 @@ class HierarchicalSkillEnv(VecEnvWrapper):
     as long as it stays within. With ``hold_check`` ``step`` a world is also held from the control step its scene
     comes within, in the middle of a skill (``boundary``: only at skill boundaries). The share of held worlds is
     logged as ``Task/held_share``.
+
+    With ``max_switch_angle`` < 180 a chosen skill farther than that from the skill in use is turned toward it to
+    that angle (:func:`turn_at_most`); with ``switch_blend_steps`` m > 0 the first m control steps of a new skill run
+    on skills along the great circle from the one in use to it, (k + 1) / (m + 1) of the way at step k, so the arm's
+    equilibrium is not stepped at once. A world's first skill of an episode that began at a skill boundary, and its
+    first after a hold that lasted to a boundary, are free of both.
     """
 
     def __init__(self, env, skills: FrozenSkills, task: GoalTask, steps_per_skill: int,
                  reward_scale: float = 1.0, stochastic_skills: bool = False, proposals: bool = False,
-                 hold_within: float = 0.0, hold_check: str = "boundary", max_switch_angle: float = 180.0) -> None:
+                 hold_within: float = 0.0, hold_check: str = "boundary", max_switch_angle: float = 180.0,
+                 switch_blend_steps: int = 0) -> None:
         if not (0.0 < max_switch_angle <= 180.0):
             raise ValueError(f"max_switch_angle={max_switch_angle!r}: expected degrees in (0, 180] (180: off)")
         if max_switch_angle < 180.0 and skills.skill_dim < 2:
             raise ValueError(f"task.max_switch_angle={max_switch_angle:g} needs skills of at least 2 dimensions "
                              f"(these have {skills.skill_dim}): leave it at 180")
+        if not (isinstance(switch_blend_steps, int) and not isinstance(switch_blend_steps, bool)
+                and 0 <= switch_blend_steps < steps_per_skill):
+            raise ValueError(f"task.switch_blend_steps={switch_blend_steps!r}: expected an integer in [0, n) with n = "
+                             f"{steps_per_skill} (task.steps_per_skill; 0: off), so the chosen skill runs at last")
+        if switch_blend_steps > 0 and skills.skill_dim < 2:
+            raise ValueError(f"task.switch_blend_steps={switch_blend_steps} needs skills of at least 2 dimensions "
+                             f"(these have {skills.skill_dim}): leave it at 0")
         if steps_per_skill < 1 or steps_per_skill > env.max_episode_length:
             raise ValueError(f"steps_per_skill={steps_per_skill} must be in [1, T={env.max_episode_length}]")
         if not (0.0 <= hold_within <= 1.0):
@@ -232,8 +263,9 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         """What each held world's hold keeps (the env's ``hold_anchor`` when the hold began)."""
         self._was_held = torch.zeros(self.num_envs, dtype=torch.bool, device=dev)
         self.max_switch_angle = float(max_switch_angle)
+        self.switch_blend_steps = int(switch_blend_steps)
         self._switch_free = torch.ones(self.num_envs, dtype=torch.bool, device=dev)
-        """Worlds whose next skill may be any (a new episode, or a robot held still): no turn limit."""
+        """Worlds whose next skill may be any (a new episode, or a robot held still): no turn limit, no blend."""
         self._obs = self._compose(env.get_observations())
 
     def set_skill_prior(self, prior) -> None:
@@ -290,6 +322,8 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         z = actions / actions.norm(dim=-1, keepdim=True).clamp_min(1e-8)
         if self.max_switch_angle < 180.0 and self._in_use is not None:
             z = turn_at_most(self._in_use, z, math.radians(self.max_switch_angle), free=self._switch_free)
+        blend_from = self._in_use if self.switch_blend_steps > 0 else None
+        blend_free = self._switch_free.unsqueeze(-1)
         self._in_use = z
         dev = torch.device(self.device)
         total = torch.zeros(self.num_envs, device=dev)
@@ -302,7 +336,11 @@ class HierarchicalSkillEnv(VecEnvWrapper):
         extras: dict = {}
         still_at_end = torch.zeros(self.num_envs, dtype=torch.bool, device=dev)
         for k in range(self.steps_per_skill):
-            low_action = self.skills.act(env_obs["policy"], z, stochastic=self.stochastic_skills)
+            z_k = z
+            if blend_from is not None and k < self.switch_blend_steps:  # on the way from the skill in use to z
+                fraction = (k + 1) / (self.switch_blend_steps + 1)
+                z_k = torch.where(blend_free, z, along_great_circle(blend_from, z, fraction))
+            low_action = self.skills.act(env_obs["policy"], z_k, stochastic=self.stochastic_skills)
             if held is not None:
                 hold = self.env.unwrapped.hold_actions(self._hold_anchor)
                 low_action = torch.where((held & ~ended).unsqueeze(-1), hold, low_action)
