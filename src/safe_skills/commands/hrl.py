@@ -78,12 +78,21 @@ def with_hold_within(cfg: DictConfig) -> DictConfig:
     return cfg
 
 
-def check_switch_settings(task_cfg, steps_per_skill: int, skill_dim: int) -> None:
-    """Refuse ``task.switch_blend_steps`` >= n, and a switch limit or blend on 1-D skills (no great circle)."""
+SWITCH_KEYS = {"max_switch_angle": (180.0, "limits"), "switch_blend_steps": (0, "blends")}
+"""HRL's task keys on skill switches: the value that turns each off, and what it does to a switch."""
+
+
+def check_switch_settings(cfg: DictConfig, ckpt) -> None:
+    """Refuse ``task.switch_blend_steps`` >= n (``task.steps_per_skill``, else the skills' n_train), and a switch
+    limit or blend on 1-D skills (no great circle); ``ckpt`` is the skills' :class:`SkillCheckpoint`."""
+    from safe_skills.tasks.registry import task_settings
+
+    task_cfg = task_settings(cfg.task, env_name(cfg))
+    steps_per_skill, skill_dim = int(task_cfg.steps_per_skill or ckpt.steps_per_skill), ckpt.skill_dim
     blend = int(task_cfg.switch_blend_steps)
     require(0 <= blend < steps_per_skill, "task.switch_blend_steps", blend,
             f"an integer in [0, n) with n = {steps_per_skill} control steps per skill (0: off)")
-    for key, off in (("max_switch_angle", 180.0), ("switch_blend_steps", 0)):
+    for key, (off, _) in SWITCH_KEYS.items():
         if skill_dim < 2 and float(getattr(task_cfg, key)) != off:
             raise ConfigError(f"task.{key}={getattr(task_cfg, key)} is not allowed with skills of {skill_dim} dimension: "
                               f"it acts on the great circle between skills (leave it at {off:g})")
@@ -104,12 +113,10 @@ def validate(cfg: DictConfig) -> list[str]:
     task_settings(cfg.task, env_name(cfg))
     num_steps = cfg.algo.num_steps_per_env
     require(isinstance(num_steps, int) and num_steps >= 1, "algo.num_steps_per_env", num_steps, "an integer >= 1")
-    if name == "saferl" and float(cfg.task.get("max_switch_angle", 180.0)) < 180.0:
-        raise ConfigError(f"task.max_switch_angle={cfg.task.max_switch_angle} is not allowed with algo=saferl: it "
-                          "limits HRL's skill switches, and SafeRL chooses no skills (leave it at 180)")
-    if name == "saferl" and int(cfg.task.get("switch_blend_steps", 0)) != 0:
-        raise ConfigError(f"task.switch_blend_steps={cfg.task.switch_blend_steps} is not allowed with algo=saferl: it "
-                          "blends HRL's skill switches, and SafeRL chooses no skills (leave it at 0)")
+    for key, (off, what) in SWITCH_KEYS.items():  # HRL's: SafeRL chooses no skills
+        if name == "saferl" and float(cfg.task.get(key, off)) != off:
+            raise ConfigError(f"task.{key}={cfg.task[key]} is not allowed with algo=saferl: it {what} HRL's skill "
+                              f"switches, and SafeRL chooses no skills (leave it at {off:g})")
     if name == "saferl":
         from safe_skills.algorithms.settings import sasd_settings
 
@@ -129,8 +136,7 @@ def validate(cfg: DictConfig) -> list[str]:
         goal_map_settings(cfg.algo.get("goal_map"))
         ckpt = read_skill_checkpoint(cfg.skills)
         cfg, _ = with_skill_control(cfg, ckpt.run_config)
-        check_switch_settings(task_settings(cfg.task, env_name(cfg)),
-                              int(cfg.task.steps_per_skill or ckpt.steps_per_skill), ckpt.skill_dim)
+        check_switch_settings(cfg, ckpt)
     cfg = with_hold_within(cfg)
     if not cfg.resume:
         return []
@@ -170,8 +176,7 @@ def build(cfg: DictConfig, run_dir: Path):
         cfg, control_changes = with_skill_control(cfg, ckpt.run_config)
         if control_changes:
             print("[hrl] the skills' action law, from their checkpoint: " + "; ".join(control_changes), flush=True)
-        check_switch_settings(task_settings(cfg.task, env_name(cfg)),
-                              int(cfg.task.steps_per_skill or ckpt.steps_per_skill), ckpt.skill_dim)
+        check_switch_settings(cfg, ckpt)
     cfg = with_hold_within(cfg)
     algo = OmegaConf.to_container(cfg.algo, resolve=True)
     name = algo.pop("name", None)
