@@ -61,6 +61,11 @@ def test_rollout_stays_finite_and_reports_metrics():
     assert summary["episodes"] == 4.0
     # uniformly random full-range actions are unsafe (the paper's motivation)
     assert summary["safety_rate"] < 0.5
+    # forgetting the finished episodes (HRL does, after the map's recording): NaN until the next ones finish
+    env.safety.clear_recent()
+    assert all(math.isnan(float(v)) for v in env.safety.recent_episode_stats().values())
+    _, extras = random_rollout(env, 75, seed=1)
+    assert 0.0 <= float(extras["log"]["Safety/safety_rate"]) <= 1.0
 
 
 def test_time_out_at_the_horizon_and_auto_reset():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 import torch
@@ -249,9 +250,13 @@ def test_hrl_residual_on_the_map_saves_it_and_resumes_with_it(testbed_skills, tm
     assert torch.equal(resumed["goal_map"]["model"]["net.0.weight"], state["model"]["net.0.weight"])
     assert torch.equal(resumed["actor_state_dict"][last], first[last])  # still in the warm-up after the resume
     assert not torch.equal(resumed["critic_state_dict"]["mlp.0.weight"], ckpt["critic_state_dict"]["mlp.0.weight"])
+    # T = 30: the map's recorded and practised episodes (30 steps each) finish before PPO, omega's first in its
+    # second iteration (2 high-level steps of n = 10 per iteration)
     proc = run_cli(*common, "train.max_iterations=2", "algo.goal_map.value_warmup=0", "algo.goal_map.kl_coef=0.5",
-                   f"hydra.run.dir={tmp_path / 'no_warmup'}", cwd=tmp_path)
+                   "task.episode_length=30", f"hydra.run.dir={tmp_path / 'no_warmup'}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    before = json.loads((tmp_path / "no_warmup" / "goal_map.json").read_text())["safety_rate_before_ppo"]
+    assert 0.0 <= before <= 1.0 and "of their last episodes (not logged as PPO's)" in proc.stdout
     moved = torch.load(tmp_path / "no_warmup" / "checkpoints" / "latest.pt", weights_only=True)["actor_state_dict"]
     assert not torch.equal(moved[last], torch.zeros_like(moved[last]))  # without it PPO moves omega at once
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -262,6 +267,9 @@ def test_hrl_residual_on_the_map_saves_it_and_resumes_with_it(testbed_skills, tm
     norm = [e.value for e in events.Scalars("Loss/correction_norm")]
     # logged every update: the correction starts at 0 and the first update's later mini-batches have moved it
     assert len(kl) == len(norm) == 2 and all(0.0 < v < float("inf") for v in kl + norm)
+    # the logged safety rate is over omega's own episodes: NaN (not the map's) until its first ones finish
+    safety = [e.value for e in events.Scalars("Safety/safety_rate")]
+    assert len(safety) == 2 and math.isnan(safety[0]) and 0.0 <= safety[1] <= 1.0, safety
     plain = run_cli("hrl", "env=pointmass", "task=reach", f"skills={testbed_skills}", "env.num_envs=16", "device=cpu",
                     "algo.num_steps_per_env=2", "train.max_iterations=2", "resume_allow_changes=true",
                     f"resume={out / 'checkpoints' / 'latest.pt'}", f"hydra.run.dir={tmp_path / 'plain'}", cwd=tmp_path)

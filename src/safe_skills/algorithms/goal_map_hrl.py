@@ -190,6 +190,16 @@ def fit_goal_map(env, cfg: GoalMapCfg, map_cfg: GoalToSkillCfg, *, seed: int,
                                              "record_steps_per_world": record_steps, **fit.as_dict()}
 
 
+def close_pre_ppo_episodes(safety) -> float | None:
+    """The safety rate over each world's last episode finished before PPO (the map's recording and practice, the
+    DAgger rounds: not omega's), then forgotten (``safety`` is the env's ``EpisodeSafetyStats``), so that the run's
+    logged ``Safety/safety_rate`` is over omega's own episodes from its first iteration (NaN until they finish).
+    None when no episode finished."""
+    rate = float(safety.recent_episode_stats()["Safety/safety_rate"])
+    safety.clear_recent()
+    return rate if math.isfinite(rate) else None
+
+
 def _finished_success(env) -> tuple[float, int]:
     """Success rate over the episodes that finished since the outcomes were last cleared, and their count."""
     finished = env.outcomes.finished

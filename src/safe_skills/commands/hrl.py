@@ -270,8 +270,9 @@ def use_goal_map(cfg: DictConfig, runner, env, run_dir: Path) -> None:
     steps it took count as the run's; what it did is written to ``goal_map.json`` in the run directory."""
     import json
 
-    from safe_skills.algorithms.goal_map_hrl import (GoalMapPrior, fit_goal_map, goal_map_settings, imitate_goal_map,
-                                                     start_residual, task_goal_view)
+    from safe_skills.algorithms.goal_map_hrl import (GoalMapPrior, close_pre_ppo_episodes, fit_goal_map,
+                                                     goal_map_settings, imitate_goal_map, start_residual,
+                                                     task_goal_view)
     from safe_skills.runners.checkpoints import load_checkpoint
 
     map_cfg, learned = goal_map_settings(cfg.algo.goal_map)
@@ -306,11 +307,14 @@ def use_goal_map(cfg: DictConfig, runner, env, run_dir: Path) -> None:
         propose_with(prior)
         start_residual(runner.alg.actor, map_cfg.std)
     report["env_steps"] = report["map"]["env_steps"] + report.get("imitation", {}).get("env_steps", 0)
+    report["safety_rate_before_ppo"] = close_pre_ppo_episodes(env.env.safety)
     runner.env_steps_before += report["env_steps"]
     (run_dir / "goal_map.json").write_text(json.dumps(report, indent=1) + "\n")
     warmup = (f", its first {map_cfg.value_warmup} iteration(s) fitting the value function only"
               if map_cfg.value_warmup else "")
-    say(f"ready, {report['env_steps']:,} env steps (counted in the budget); PPO starts{warmup}")
+    before = report["safety_rate_before_ppo"]
+    before = "" if before is None else f"; safe in {before:.3f} of their last episodes (not logged as PPO's)"
+    say(f"ready, {report['env_steps']:,} env steps (counted in the budget){before}; PPO starts{warmup}")
 
 
 def default_max_iterations(device: str) -> int:

@@ -112,6 +112,11 @@ class EpisodeSafetyStats:
         """Forget the running episodes of ``worlds`` (bool per world) without counting them."""
         self.torch["episode_mask"].mul_((~worlds.to(torch.bool)).to(torch.int32))
 
+    def clear_recent(self) -> None:
+        """Forget each world's last finished episode: :meth:`recent_episode_stats` reads NaN until one finishes."""
+        self.torch["last_episode_mask"].zero_()
+        self.torch["has_last_episode"].zero_()
+
     def reset_totals(self) -> None:
         """Zero the counts over finished episodes (for example at the start of a rollout)."""
         self.totals.zero_()
