@@ -468,6 +468,10 @@ def test_hrl_failures_tool_accounts_for_every_failing_episode(skill_checkpoint, 
     if switches["count"]:
         assert sum(v for k, v in switches.items() if k != "count") == pytest.approx(1, abs=1e-3)
     assert result["switch_cosine_share_at_failure"]["count"] <= len(steps)
+    runs = result["same_skill_steps_share"]  # one per world and high-level step before its first failure
+    assert 8 <= runs["count"] <= 8 * (result["horizon"] // result["steps_per_skill"])
+    assert sum(v for k, v in runs.items() if k != "count") == pytest.approx(1, abs=1e-3)
+    assert result["same_skill_steps_share_at_failure"]["count"] <= len(steps)
     bins = result["success_by_goal_turn_deg"]  # orientation goals: yaw bins, no travel bins
     assert sum(b["episodes"] for b in bins.values()) == 8 and result["success_by_goal_travel_cm"] is None
     binned = sum(b["success_rate"] * b["episodes"] for b in bins.values() if b["episodes"]) / 8

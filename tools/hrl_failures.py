@@ -45,6 +45,9 @@ sys.path.insert(0, str(ROOT / "src"))
 from safe_skills.rotations import wrap_angle, yaw_of  # noqa: E402
 
 
+SAME_SKILL_COSINE = 0.9  # consecutive skills closer than this (about 26 degrees) count as one run of a skill
+
+
 def box_yaw(state: torch.Tensor) -> torch.Tensor:
     """The box's yaw from AMBIDEX's policy observation (its rotation matrix, row major, at entries 3-11)."""
     return torch.atan2(state[:, 6], state[:, 3])  # R10, R00
@@ -192,7 +195,8 @@ def main() -> None:
     if cfg.algo.get("name") != "hrl":
         raise SystemExit(f"{args.checkpoint} is not a checkpoint of `safe-skills hrl` on skills (algo {cfg.algo.name})")
     try:
-        t_train = int(read_skill_checkpoint(cfg.skills).run_config["env"]["episode_length"])
+        skill_ckpt = read_skill_checkpoint(cfg.skills)
+        t_train, n_train = int(skill_ckpt.run_config["env"]["episode_length"]), int(skill_ckpt.steps_per_skill)
     except CheckpointError as error:
         hint = "" if args.skills else " (the run's own skills: name the repertoire here with --skills PATH)"
         raise SystemExit(f"hrl_failures: {error}{hint}") from None
@@ -229,6 +233,12 @@ def main() -> None:
     # the cosine between the skill a world ran and the one it switched to: at every switch of its first episode
     # before its first failure, and at the switch of the high-level step in which it first failed
     switch_cosines, cosine_at_failure = [], torch.full((n,), float("nan"), device=env.device)
+    # per world, the control steps it has run on nearly the same skill (cosine > SAME_SKILL_COSINE to the one before,
+    # the present high-level step included; a hold starts it again): at every high-level step of its first episode
+    # up to its first failure, and at the high-level step of its first failure. The skills' training held each for
+    # skill.steps_per_skill (n_train) steps, HRL may repeat one for many more
+    same_run = torch.zeros(n, dtype=torch.long, device=env.device)
+    same_runs, run_at_failure = [], torch.full((n,), -1, dtype=torch.long, device=env.device)
     previous_z = None
     with torch.inference_mode():
         for _ in range(high_steps):
@@ -248,6 +258,14 @@ def main() -> None:
                 ran = live_before & ~failed_before & ~held_now & ~held_before
                 switch_cosines.append(cosine[ran])
                 cosine_at_failure = torch.where(new & ran, cosine, cosine_at_failure)
+            if previous_z is None:
+                same_run = torch.full_like(same_run, env.steps_per_skill)
+            else:
+                same_run = torch.where(cosine > SAME_SKILL_COSINE, same_run + env.steps_per_skill,
+                                       torch.full_like(same_run, env.steps_per_skill))
+            same_run = torch.where(held_now, torch.zeros_like(same_run), same_run)
+            same_runs.append(same_run[live_before & ~failed_before & ~held_now])
+            run_at_failure = torch.where(new & ~held_now, same_run, run_at_failure)
             previous_z = z.clone()
             held_at_failure |= new & held_now
             released_at_failure |= new & held_before & ~held_now
@@ -270,6 +288,9 @@ def main() -> None:
     all_cosines = torch.cat(switch_cosines) if switch_cosines else torch.zeros(0)
     failing_cosines = cosine_at_failure[failed & ~cosine_at_failure.isnan()]
     success = env.outcomes.success.bool()
+    run_bins = (0, n_train, 2 * n_train, 4 * n_train, max(8 * n_train, recorder.steps))
+    all_runs = torch.cat(same_runs).float() if same_runs else torch.zeros(0)
+    failing_runs = run_at_failure[failed & (run_at_failure > 0)].float()
     result = {
         "checkpoint": args.checkpoint, "act": args.act, "task": str(cfg.task.name), "overrides": args.override,
         "num_episodes": n, "horizon": recorder.steps,
@@ -300,6 +321,11 @@ def main() -> None:
         # high-level step of each first failure (none for a failure in the first high-level step or around a hold)
         "switch_cosine_share": share_by_bin(all_cosines, cosine_bins),
         "switch_cosine_share_at_failure": share_by_bin(failing_cosines, cosine_bins),
+        # the control steps run on nearly the same skill (cosine > 0.9 between consecutive ones, a hold ends a run)
+        # at every high-level step up to the first failure, and at the failing one; bins of the skills' n_train
+        "same_skill_cosine": SAME_SKILL_COSINE, "n_train": n_train,
+        "same_skill_steps_share": share_by_bin(all_runs, run_bins),
+        "same_skill_steps_share_at_failure": share_by_bin(failing_runs, run_bins),
         "abs_yaw_turned_at_failure_rad": float(recorder.first_yaw[failed].abs().mean()) if failed.any() else None,
         "abs_yaw_turned_safe_end_rad": float(recorder.yaw[~failed].abs().mean()) if (~failed).any() else None,
         "success_by_goal_turn_deg": binned_success(success, goal_turn.rad2deg(), (0, 45, 90, 135, 180)),
