@@ -84,3 +84,52 @@ def test_concentration_scale_keeps_the_mean_and_shrinks_the_std():
 def test_failure_states_refuses_a_bad_concentration_scale(value, skill_checkpoint, tmp_path):
     done = run_tool("failure_states.py", str(skill_checkpoint), "--concentration-scale", value, cwd=tmp_path)
     assert done.returncode != 0 and "--concentration-scale must be > 0" in done.stderr, done.stderr
+
+
+def _skill_stress():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("skill_stress", TOOLS / "skill_stress.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    return tool
+
+
+def test_skill_stress_turns_by_the_angle_asked():
+    gen = torch.Generator().manual_seed(3)
+    a = torch.nn.functional.normalize(torch.randn(200, 3, generator=gen), dim=-1)
+    angle = torch.rand(200, generator=gen) * torch.pi
+    b = _skill_stress().at_angle(a, angle, gen)
+    assert torch.allclose(b.norm(dim=-1), torch.ones(200), atol=1e-5)
+    assert torch.allclose((a * b).sum(-1), torch.cos(angle), atol=1e-5)
+
+
+def test_skill_stress_accounts_for_every_world(skill_checkpoint, tmp_path):
+    import json
+
+    out = tmp_path / "stress.json"
+    done = run_tool("skill_stress.py", str(skill_checkpoint), "--num-envs", "8", "--warmup", "3", "--holds", "2", "4",
+                    "--angles", "0", "180", "--after", "3", "--blend", "2", "--out", str(out), cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-3000:]
+    result = json.loads(out.read_text())
+    cells = result["cells"]
+    assert [(c["hold"], c["angle_deg"]) for c in cells] == [(2, 0.0), (2, 180.0), (4, 0.0), (4, 180.0)]
+    assert sum(c["worlds"] for c in cells) == 8 and result["n_train"] == 10
+    for c in cells:
+        assert c["safe_at_start_of_a"] <= c["worlds"]
+        assert c["safe_at_switch"] == c["safe_at_start_of_a"] - c["failed_while_held"]
+        assert 0 <= c["failed_after_switch"] <= c["safe_at_switch"]
+        assert sum(c["constraints_after_switch"].values()) >= c["failed_after_switch"]
+    assert done.stdout.count("hold ") == 4
+
+
+@pytest.mark.parametrize("argv, message", [(["--blend", "3", "--after", "3"], "0 <= --blend < --after"),
+                                           (["--angles", "200"], "expected degrees in [0, 180]")])
+def test_skill_stress_names_a_bad_argument(argv, message, skill_checkpoint, tmp_path):
+    done = run_tool("skill_stress.py", str(skill_checkpoint), *argv, cwd=tmp_path)
+    assert done.returncode != 0 and message in done.stderr and "Traceback" not in done.stderr, done.stderr
+
+
+def test_skill_stress_names_a_missing_checkpoint(tmp_path):
+    done = run_tool("skill_stress.py", str(tmp_path / "missing.pt"), cwd=tmp_path)
+    assert done.returncode != 0 and "missing.pt" in done.stderr and "Traceback" not in done.stderr, done.stderr
