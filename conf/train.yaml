@@ -17,6 +17,10 @@ resume_allow_changes: false  # true: resume even where env/objective settings di
 skill:
   dim: 3              # dimension of z on the unit hypersphere
   steps_per_skill: 25   # n: a skill is held for n policy steps (1 s at 25 Hz; the paper's n_train = 100 at 100 Hz)
+  continue_probability: 0.0  # a world whose episode of T steps ended safe starts its next one where it is (not from
+                             # s_0) with this probability: the skills meet the states that long compositions reach
+                             # (AMBIDEX only; 0: every episode from s_0, the paper's)
+  max_continued: 4      # ... at most this many episodes in a row, then from s_0
 
 train:                # the run ends at the first of max_iterations, max_env_steps and max_minutes
   max_iterations: null  # total PPO iterations (resume continues up to it); null: 1000 on CUDA, 20 on the CPU,

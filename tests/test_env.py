@@ -184,3 +184,34 @@ def test_wrappers_are_vec_envs_that_forward_the_env_and_redraw_only_reset_worlds
     obs = skill_env.reset(torch.tensor([False, True, False]))
     assert torch.equal(obs["skill"][[0, 2]], skills[[0, 2]]) and not torch.equal(obs["skill"][1], skills[1])
     assert env.episode_length_buf.tolist() == [1, 0, 1]
+
+
+def test_continued_episodes_start_where_the_last_safe_one_ended():
+    """skill.continue_probability = 1 with max_continued = 2: a world whose episode timed out safe starts the next
+    one from its own state (twice in a row, then from s_0); an unsafe episode always resets; the learner sees a
+    time-out either way."""
+    env = make_env(num_envs=3, seed=2, episode_length=4)
+    env.continue_episodes(1.0, 2)
+    qd = np.zeros((3, 14), dtype=np.float32)
+    qd[2, 3] = 15.0  # world 2 starts over the 10 rad/s joint-speed limit: its first episode is unsafe
+    write_state(env, robot_qd=qd)
+    actions = torch.full((3, 14), 0.3)
+    with torch.inference_mode():
+        for episode in range(4):
+            for step in range(4):
+                obs, _, done, extras = env.step(actions)
+            assert done.tolist() == [True] * 3 and extras["time_outs"].tolist() == [True] * 3
+            assert env.episode_length_buf.tolist() == [0, 0, 0]
+            went_on = [bool(torch.equal(obs["policy"][w], extras["next_state"][w])) for w in range(3)]
+            if episode == 0:
+                assert int(env.safety.torch["last_episode_mask"][2]) != 0  # the set-up made world 2 unsafe
+                assert went_on == [True, True, False]
+            elif episode == 1:
+                assert went_on[:2] == [True, True]  # the second episode in a row from its own state
+            elif episode == 2:
+                assert went_on[:2] == [False, False]  # max_continued = 2: then from s_0
+            else:
+                assert went_on[:2] == [True, True]
+    # an explicit reset restarts the count
+    env.reset(torch.tensor([True, False, False]))
+    assert env.continued_episodes.tolist()[0] == 0 and env.continued_episodes.tolist()[1] == 1

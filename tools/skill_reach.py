@@ -7,7 +7,8 @@ Runs the frozen skills of a `safe-skills train` checkpoint (mean actions, skills
 for ``--horizon`` control steps, switched every k steps for each k of ``--switch-every``, and prints per k: the
 final yaw change of the box (mean magnitude, share positive, quantiles), the unwrapped total turn, the share of 72
 yaw goals around the circle that some world's end lies within 0.35 rad of (the orientation task's tolerance), and
-the safety rate over the horizon; then when the turning happens (the median and 95th percentile of the yaw change
+the safety rate over the horizon, when the failing worlds first failed (by T_train, by 2 T_train, later) and on
+which constraints; then when the turning happens (the median and 95th percentile of the yaw change
 after 25, 50, 100 steps and at the end) and how many worlds end with a joint beyond ``--near-limit`` of its
 half-range from the middle (``q_norm``; the safety bound is 0.95), with the joints most often so. For the position
 task it prints the box's final displacement in the table plane (quantiles of x and y, share of worlds that moved it
@@ -63,6 +64,7 @@ def main() -> None:
               f"unwrapped turn from {total.min():.2f} to {total.max():.2f} rad; yaw goals within {args.tolerance} rad "
               f"of some world's end: {reached:.2f}; safety {record.safety_rate(args.horizon):.3f} "
               f"({args.worlds} worlds, {args.horizon} steps)", flush=True)
+        print_failures(record, env.safety.names, int(ckpt.episode_length))
         change = wrap_angle(yaw - yaw[:1]).abs()
         times = sorted({t for t in (25, 50, 100) if t < args.horizon} | {args.horizon})
         course = ", ".join(f"{t}: {change[t].median():.2f} / {torch.quantile(change[t], 0.95):.2f}" for t in times)
@@ -75,6 +77,22 @@ def main() -> None:
         print(f"  at the end, worlds with a joint beyond {args.near_limit} of its half-range: "
               f"{near.any(1).float().mean():.2f} ({', '.join(often) or 'none'})", flush=True)
         print_position_reach(record.box_positions, k, args.position_range, args.position_tolerance)
+
+
+def print_failures(record, names: list[str], t_train: int) -> None:
+    """Print when the unsafe worlds first failed (within T_train, 2 T_train, later) and which constraints fired
+    first (a world may count for several)."""
+    first = record.first_unsafe
+    failed = first <= record.horizon
+    if not failed.any():
+        print("  no world failed", flush=True)
+        return
+    when = [int((failed & (first <= t_train)).sum()), int((failed & (first > t_train) & (first <= 2 * t_train)).sum()),
+            int((failed & (first > 2 * t_train)).sum())]
+    at_first = record.constraint_first[failed] == first[failed].unsqueeze(-1)
+    which = ", ".join(f"{name} {int(at_first[:, c].sum())}" for c, name in enumerate(names) if int(at_first[:, c].sum()))
+    print(f"  {int(failed.sum())} worlds failed: first by T_train = {t_train} {when[0]}, by 2 T_train {when[1]}, later "
+          f"{when[2]}; constraints at the first failure: {which}", flush=True)
 
 
 def print_position_reach(box_positions: torch.Tensor, k: int, half_range: float, tolerance: float) -> None:

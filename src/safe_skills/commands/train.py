@@ -10,8 +10,8 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from safe_skills.commands import report
-from safe_skills.commands.common import (check_device, check_env_config, check_seed, make_env, resolve_device,
-                                        resume_differences, seed_everything, warn_resume_changes)
+from safe_skills.commands.common import (check_device, check_env_config, check_seed, env_name, make_env,
+                                        resolve_device, resume_differences, seed_everything, warn_resume_changes)
 from safe_skills.commands.threads import apply_threads, check_threads, threads_note
 from safe_skills.config_utils import check_finite_config, require
 from safe_skills.runners.budget import ITERATIONS, TrainingBudget, check_budget_settings
@@ -87,6 +87,20 @@ def build_train_cfg(cfg: DictConfig) -> dict:
     }
 
 
+def check_continuation(cfg: DictConfig) -> tuple[float, int]:
+    """``skill.continue_probability`` (p in [0, 1]) and ``skill.max_continued`` (an integer >= 1); p > 0 only on
+    AMBIDEX. Returns them."""
+    p = OmegaConf.select(cfg, "skill.continue_probability", default=0.0)
+    k = OmegaConf.select(cfg, "skill.max_continued", default=4)
+    require(isinstance(p, (int, float)) and not isinstance(p, bool) and math.isfinite(p) and 0.0 <= p <= 1.0,
+            "skill.continue_probability", p, "a probability in [0, 1] (0: every episode from s_0)")
+    require(isinstance(k, int) and not isinstance(k, bool) and k >= 1, "skill.max_continued", k, "an integer >= 1")
+    if p > 0.0:
+        require(env_name(cfg) == "ambidex_box", "skill.continue_probability", p,
+                f"0 on env={env_name(cfg)} (episodes continue on env=ambidex_box only)")
+    return float(p), int(k)
+
+
 def validate(cfg: DictConfig) -> list[str]:
     """Every check that needs no simulator: values, the skill schedule, and a resume checkpoint's fit.
 
@@ -103,6 +117,7 @@ def validate(cfg: DictConfig) -> list[str]:
     from safe_skills.skills import SkillSampler
 
     SkillSampler(1, cfg.skill.dim, cfg.skill.steps_per_skill, env_cfg.episode_length, "cpu")
+    check_continuation(cfg)
     if not cfg.resume:
         return []
     return resume_differences(cfg, RESUME_SECTIONS, RESUME_FREE, "the environment or the objective")
@@ -156,6 +171,9 @@ def build_runner(cfg: DictConfig, run_dir: Path):
     seed_everything(seed)
     train_cfg = build_train_cfg(cfg)
     base_env = make_env(cfg, device, seed=seed)
+    probability, max_continued = check_continuation(cfg)
+    if probability > 0.0:
+        base_env.continue_episodes(probability, max_continued)
     sampler = SkillSampler(base_env.num_envs, cfg.skill.dim, cfg.skill.steps_per_skill,
                            base_env.max_episode_length, device, seed=seed)
     env = SkillConditionedEnv(base_env, sampler)

@@ -180,6 +180,9 @@ class AmbidexBoxEnv(WarpVecEnv):
         self._smoothing = float(self.cfg.action.smoothing)
         self._filtered_actions = zeros((n, self.num_actions), wp.float32)  # a_f of env.action.smoothing (a = 0: home)
         self._rng_counter = zeros(n, wp.int32)
+        self._continue_probability, self._max_continued = 0.0, 0  # off: every episode from s_0
+        self._continue_draws = zeros(n, wp.int32)
+        self._continued = zeros(n, wp.int32)  # episodes in a row that began where the one before ended
         self._episode_length = zeros(n, wp.int32)
         self._fault = zeros(n, wp.int32)
         self._overflow = zeros(n, wp.int32)
@@ -398,9 +401,34 @@ class AmbidexBoxEnv(WarpVecEnv):
             device=dev,
         )
         self.safety.end_episodes(self._done)
+        if self._continue_probability > 0.0:
+            wp.launch(K.continue_episodes_kernel, dim=n, device=dev,
+                      inputs=[self._time_out, self.safety.last_episode_mask, self._continue_probability,
+                              self._max_continued, self.seed + 424242, self._continue_draws, self._continued,
+                              self._episode_length, self._reset_world_mask])
         self._observe(self._next_obs, self._next_box_pose)  # s_{t+1} before any reset replaces it
         self._reset_masked_worlds()
         self._observe()
+
+    def continue_episodes(self, probability: float, max_in_a_row: int) -> None:
+        """Let a world whose episode timed out safe start its next one from its present state, with ``probability``,
+        at most ``max_in_a_row`` episodes in a row (then from s_0); faulted and unsafe episodes always reset.
+        The learner still sees a time-out (``done`` and ``time_outs`` set), so values bootstrap and a new skill is
+        drawn. Set before the first step (a CUDA graph holds the step as it was captured)."""
+        if self._graph is not None:
+            raise RuntimeError("continue_episodes must be set before the env's first step (its CUDA graph is captured)")
+        self._continue_probability, self._max_continued = float(probability), int(max_in_a_row)
+
+    def reset(self, env_mask: torch.Tensor | None = None) -> TensorDict:
+        """:meth:`WarpVecEnv.reset`; the worlds reset here also restart their count of continued episodes."""
+        obs = super().reset(env_mask)
+        self.continued_episodes.masked_fill_(self._reset_world_mask_t[: self.num_envs], 0)
+        return obs
+
+    @property
+    def continued_episodes(self) -> torch.Tensor:
+        """Per world, the episodes in a row so far that began where the one before ended (int32, device)."""
+        return wp.to_torch(self._continued)
 
     def _reset_masked_worlds(self) -> None:
         """Write s_0 into the worlds selected by ``_reset_world_mask`` and refresh their body poses."""
@@ -462,6 +490,9 @@ class AmbidexBoxEnv(WarpVecEnv):
         log["Faults/nonfinite_worlds_total"] = self._fault_totals_t[0].float()
         log["Faults/overflow_worlds_total"] = self._fault_totals_t[1].float()
         log["Faults/nonfinite_actions_total"] = self._nonfinite_actions_t[0].float()
+        if self._continue_probability > 0.0:  # skill.continue_probability: how far from s_0 the episodes run
+            log["Episodes/continued_share"] = (self.continued_episodes > 0).float().mean()
+            log["Episodes/mean_continued"] = self.continued_episodes.float().mean()
         if self.cfg.action.type == "impedance":
             log["Action/torque_saturation"] = self._saturated_t[0].float() / (
                 self.num_envs * self.num_actions * self.decimation)

@@ -224,6 +224,38 @@ def episode_kernel(
 
 
 @wp.kernel
+def continue_episodes_kernel(
+    time_out: wp.array(dtype=wp.bool),
+    last_episode_mask: wp.array(dtype=wp.int32),
+    probability: wp.float32,
+    max_continued: wp.int32,
+    seed: wp.int32,
+    draws: wp.array(dtype=wp.int32),
+    continued: wp.array(dtype=wp.int32),
+    episode_length: wp.array(dtype=wp.int32),
+    reset_world_mask: wp.array(dtype=wp.bool),
+):
+    """``skill.continue_probability``: a world whose episode timed out safe (``last_episode_mask`` 0, just written
+    by the safety stats) starts its next episode where it is, with this probability and at most ``max_continued``
+    times in a row: its reset is cancelled and its step count restarts. A fault or an unsafe episode always resets."""
+    w = wp.tid()
+    if not reset_world_mask[w]:
+        return
+    go_on = False
+    if time_out[w] and last_episode_mask[w] == 0 and continued[w] < max_continued:
+        c = draws[w]
+        draws[w] = c + 1
+        rng = wp.rand_init(seed, w * 7919 + c * 104729)
+        go_on = wp.randf(rng) < probability
+    if go_on:
+        reset_world_mask[w] = False
+        episode_length[w] = 0
+        continued[w] = continued[w] + 1
+    else:
+        continued[w] = 0
+
+
+@wp.kernel
 def articulation_mask_kernel(
     reset_world_mask: wp.array(dtype=wp.bool),
     articulation_world: wp.array(dtype=wp.int32),

@@ -145,7 +145,8 @@ def flatten_config(tree: Any, prefix: str = "") -> dict[str, Any]:
 KEYS_ADDED_LATER: dict[str, Any] = {"env.action.target_reference": "home", "env.action.smoothing": 1.0,
                                     "policy.noise_schedule.final_scale": 1.0, "policy.noise_schedule.iterations": 300,
                                     "task.hold_within": 0.0, "task.hold_check": "boundary",
-                                    "task.max_switch_angle": 180.0, "task.switch_blend_steps": 0}
+                                    "task.max_switch_angle": 180.0, "task.switch_blend_steps": 0,
+                                    "skill.continue_probability": 0.0, "skill.max_continued": 4}
 """Run-config keys added after some checkpoints were written, with the value those checkpoints ran under: where a
 saved config lacks one that the present config has, it is read as this value."""
 
