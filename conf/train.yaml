@@ -17,6 +17,8 @@ resume_allow_changes: false  # true: resume even where env/objective settings di
 skill:
   dim: 3              # dimension of z on the unit hypersphere
   steps_per_skill: 25   # n: a skill is held for n policy steps (1 s at 25 Hz; the paper's n_train = 100 at 100 Hz)
+  min_steps_per_skill: null  # each skill held a uniform number of steps in [this, n] (null: always n, the
+                             # paper's): the skills meet the faster switching a high-level policy uses (HRL: n = 5)
   continue_probability: 0.0  # a world whose episode of T steps ended safe starts its next one where it is (not from
                              # s_0) with this probability: the skills meet the states that long compositions reach
                              # (AMBIDEX only; 0: every episode from s_0, the paper's)

@@ -216,6 +216,38 @@ def test_skill_sampler_unit_norm_switch_every_n_and_fresh_draw_at_reset():
     assert sampler.steps_held.tolist() == [0, 1, 1, 1, 0]
 
 
+def test_skill_sampler_holds_each_skill_a_random_number_of_steps_in_the_range():
+    """skill.min_steps_per_skill = 2 with n = 5: every skill is held between 2 and 5 steps, each length occurs, the
+    switch comes exactly when a world's drawn hold is over; a checkpointed state restores the holds."""
+    sampler = SkillSampler(num_envs=64, skill_dim=3, steps_per_skill=5, horizon=300, device="cpu", seed=1,
+                           min_steps_per_skill=2)
+    no_done = torch.zeros(64, dtype=torch.bool)
+    held = torch.zeros(64, dtype=torch.long)
+    lengths = []
+    for _ in range(60):
+        expected = sampler.steps_held + 1 >= sampler.hold_for
+        switch = sampler.step(no_done)
+        assert torch.equal(switch, expected)
+        held += 1
+        lengths += held[switch].tolist()
+        held[switch] = 0
+    assert set(lengths) == {2, 3, 4, 5}
+    state = sampler.state_dict()
+    other = SkillSampler(num_envs=64, skill_dim=3, steps_per_skill=5, horizon=300, device="cpu", seed=9,
+                         min_steps_per_skill=2)
+    other.load_state_dict(state)
+    assert torch.equal(other.hold_for, sampler.hold_for) and torch.equal(other.skills, sampler.skills)
+    old = {k: v for k, v in state.items() if k != "hold_for"}  # a checkpoint from before the key: n for everyone
+    other.load_state_dict(old)
+    assert other.hold_for.eq(5).all()
+
+
+@pytest.mark.parametrize("low", [0, 6, 2.5, True])
+def test_skill_sampler_rejects_a_min_hold_outside_1_to_n(low):
+    with pytest.raises(ConfigError, match="skill.min_steps_per_skill"):
+        SkillSampler(num_envs=2, skill_dim=3, steps_per_skill=5, horizon=300, device="cpu", min_steps_per_skill=low)
+
+
 @pytest.mark.parametrize("n", [0, 301])
 def test_skill_sampler_rejects_n_outside_1_to_T(n):
     with pytest.raises(ConfigError, match="skill.steps_per_skill"):

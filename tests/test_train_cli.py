@@ -118,23 +118,32 @@ def test_noise_schedule_runs_resumes_and_reaches_the_frozen_skills(tmp_path):
 
 
 def test_continued_episodes_train_on_ambidex_and_bad_values_are_refused(tmp_path):
-    """skill.continue_probability: a short AMBIDEX training logs the share of worlds on a continued episode; a
-    probability outside [0, 1], a max_continued below 1 and continuation on the point mass are refused."""
+    """skill.continue_probability (with skill.min_steps_per_skill): a short AMBIDEX training logs the share of
+    worlds on a continued episode and resumes with the sampler's holds; a probability outside [0, 1], a
+    max_continued below 1, a min hold above n and continuation on the point mass are refused."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     base = ["train", "+experiment=sasd_eps005", "env.num_envs=4", "device=cpu", "env.episode_length=6",
             "skill.steps_per_skill=3", "train.num_steps_per_env=12"]
     run_dir = tmp_path / "run"
-    proc = run_cli(*base, "skill.continue_probability=1.0", "train.max_iterations=2", f"hydra.run.dir={run_dir}",
-                   cwd=tmp_path)
+    proc = run_cli(*base, "skill.continue_probability=1.0", "skill.min_steps_per_skill=1", "train.max_iterations=2",
+                   f"hydra.run.dir={run_dir}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     events = EventAccumulator(str(run_dir))
     events.Reload()
     share = [e.value for e in events.Scalars("Episodes/continued_share")]
     # 24 steps of T = 6: every safe time-out goes on (at most 4 in a row), so worlds do run continued episodes
     assert len(share) == 2 and all(0.0 <= v <= 1.0 for v in share) and max(share) > 0.0, share
+    ckpt = torch.load(run_dir / "checkpoints" / "latest.pt", weights_only=True)
+    holds = ckpt["skill_sampler"]["hold_for"]
+    assert holds.shape == (4,) and bool(((holds >= 1) & (holds <= 3)).all())
+    proc = run_cli(*base, "skill.continue_probability=1.0", "skill.min_steps_per_skill=1", "train.max_iterations=3",
+                   f"resume={run_dir / 'checkpoints' / 'latest.pt'}", f"hydra.run.dir={tmp_path / 'resumed'}",
+                   cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
     for bad, key in (("skill.continue_probability=1.5", "skill.continue_probability"),
-                     ("skill.max_continued=0", "skill.max_continued")):
+                     ("skill.max_continued=0", "skill.max_continued"),
+                     ("skill.min_steps_per_skill=4", "skill.min_steps_per_skill")):  # above n = 3
         proc = run_cli(*base, bad, f"hydra.run.dir={tmp_path / 'bad'}", cwd=tmp_path)
         assert proc.returncode == 2 and key in proc.stderr and "Traceback" not in proc.stderr, proc.stderr[-2000:]
     proc = run_cli("train", "env=pointmass", "+experiment=sasd_eps005", "device=cpu", "skill.continue_probability=0.5",

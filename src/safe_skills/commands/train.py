@@ -116,7 +116,8 @@ def validate(cfg: DictConfig) -> list[str]:
     env_cfg = check_env_config(cfg)
     from safe_skills.skills import SkillSampler
 
-    SkillSampler(1, cfg.skill.dim, cfg.skill.steps_per_skill, env_cfg.episode_length, "cpu")
+    SkillSampler(1, cfg.skill.dim, cfg.skill.steps_per_skill, env_cfg.episode_length, "cpu",
+                 min_steps_per_skill=OmegaConf.select(cfg, "skill.min_steps_per_skill", default=None))
     check_continuation(cfg)
     if not cfg.resume:
         return []
@@ -175,7 +176,8 @@ def build_runner(cfg: DictConfig, run_dir: Path):
     if probability > 0.0:
         base_env.continue_episodes(probability, max_continued)
     sampler = SkillSampler(base_env.num_envs, cfg.skill.dim, cfg.skill.steps_per_skill,
-                           base_env.max_episode_length, device, seed=seed)
+                           base_env.max_episode_length, device, seed=seed,
+                           min_steps_per_skill=OmegaConf.select(cfg, "skill.min_steps_per_skill", default=None))
     env = SkillConditionedEnv(base_env, sampler)
     mode = "SASD (epsilon = %g)" % cfg.algo.epsilon if cfg.algo.safety_enabled else "SD (no safety term)"
     where = f" (rank {rank} of {world_size})" if world_size > 1 else ""

@@ -146,7 +146,8 @@ KEYS_ADDED_LATER: dict[str, Any] = {"env.action.target_reference": "home", "env.
                                     "policy.noise_schedule.final_scale": 1.0, "policy.noise_schedule.iterations": 300,
                                     "task.hold_within": 0.0, "task.hold_check": "boundary",
                                     "task.max_switch_angle": 180.0, "task.switch_blend_steps": 0,
-                                    "skill.continue_probability": 0.0, "skill.max_continued": 4}
+                                    "skill.continue_probability": 0.0, "skill.max_continued": 4,
+                                    "skill.min_steps_per_skill": None}
 """Run-config keys added after some checkpoints were written, with the value those checkpoints ran under: where a
 saved config lacks one that the present config has, it is read as this value."""
 
