@@ -133,3 +133,26 @@ def test_skill_stress_names_a_bad_argument(argv, message, skill_checkpoint, tmp_
 def test_skill_stress_names_a_missing_checkpoint(tmp_path):
     done = run_tool("skill_stress.py", str(tmp_path / "missing.pt"), cwd=tmp_path)
     assert done.returncode != 0 and "missing.pt" in done.stderr and "Traceback" not in done.stderr, done.stderr
+
+
+def test_skill_reach_blended_prior_switches_every_k_and_blends_the_first_steps():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("skill_reach", TOOLS / "skill_reach.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    choose = tool.blended_prior(4, 2, 3, "cpu", seed=0)
+    box, state, mask = torch.zeros(6, 12), torch.zeros(6, 46), torch.ones(6, dtype=torch.bool)
+    z = [choose(box, state, mask) for _ in range(12)]
+    assert all(torch.allclose(v.norm(dim=-1), torch.ones(6), atol=1e-5) for v in z)
+    assert all(torch.equal(z[t], z[0]) for t in range(4))  # the first skill: unblended, held 4 steps
+    first, second = z[0], z[7]  # the second skill, reached after its 2 blended steps
+    assert torch.equal(z[6], second) and not torch.allclose(first, second)
+    full = torch.arccos((first * second).sum(-1).clamp(-1, 1))
+    for t, share in ((4, 1 / 3), (5, 2 / 3)):  # the angle from the first grows by a third per blended step
+        angle = torch.arccos((first * z[t]).sum(-1).clamp(-1, 1))
+        assert torch.allclose(angle, share * full, atol=1e-4)
+    assert not torch.allclose(z[8], second)  # the third skill's first blended step
+    plain = tool.blended_prior(4, 0, 3, "cpu", seed=0)
+    same = [plain(box, state, mask) for _ in range(12)]
+    assert torch.equal(same[4], z[7]) and torch.equal(same[8], z[10])  # the same draws without the blend

@@ -1,10 +1,12 @@
 #!/usr/bin/env python3
 """How far, and which way, a repertoire turns and moves the box within a downstream episode (issue 19's reach question).
 
-    python tools/skill_reach.py CHECKPOINT [--worlds 128] [--horizon 250] [--switch-every 250 10] [--device cpu]
+    python tools/skill_reach.py CHECKPOINT [--worlds 128] [--horizon 250] [--switch-every 250 10] [--blend M]
+                                [--device cpu]
 
 Runs the frozen skills of a `safe-skills train` checkpoint (mean actions, skills drawn from the prior) from a reset
-for ``--horizon`` control steps, switched every k steps for each k of ``--switch-every``, and prints per k: the
+for ``--horizon`` control steps, switched every k steps for each k of ``--switch-every`` (with ``--blend M``, each new
+skill's first M steps on the way from the one before, as ``task.switch_blend_steps`` in HRL), and prints per k: the
 final yaw change of the box (mean magnitude, share positive, quantiles), the unwrapped total turn, the share of 72
 yaw goals around the circle that some world's end lies within 0.35 rad of (the orientation task's tolerance), and
 the safety rate over the horizon, when the failing worlds first failed (by T_train, by 2 T_train, later) and on
@@ -46,14 +48,23 @@ def main() -> None:
     parser.add_argument("--near-limit", type=float, default=0.9, help="|q_norm| counted as near a joint limit")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--blend", type=int, default=0,
+                        help="a new skill's first M control steps on the great circle from the one before (as "
+                             "task.switch_blend_steps in HRL); M < every --switch-every")
     args = parser.parse_args()
+    if args.blend < 0 or any(args.blend >= k for k in args.switch_every):
+        raise SystemExit(f"skill_reach: --blend {args.blend}: expected 0 <= M < every --switch-every "
+                         f"{args.switch_every}")
     torch.set_num_threads(1)
     ckpt = read_skill_checkpoint(args.checkpoint)
     env = build_eval_env(ckpt, OmegaConf.create({"env": {"num_envs": args.worlds}, "seed": 0}), args.device, args.horizon)
     skills = FrozenSkills(ckpt, args.device)
     goals = torch.linspace(-math.pi, math.pi, 73, device=env.device)[:-1]
     for k in args.switch_every:
-        record = run_skill_rollouts(env, skills, k, args.horizon, seed=args.seed, record_box=True)
+        # the same skills for every --blend (a paired comparison): drawn by the chooser, called every control step
+        chooser = blended_prior(k, args.blend, skills.skill_dim, env.device, args.seed)
+        record = run_skill_rollouts(env, skills, 1, args.horizon, seed=args.seed, record_box=True,
+                                    choose_skill=chooser)
         yaw = yaw_of(record.box_rotations)  # (H + 1, N)
         final = wrap_angle(yaw[-1] - yaw[0])
         total = wrap_angle(yaw[1:] - yaw[:-1]).sum(0)
@@ -77,6 +88,31 @@ def main() -> None:
         print(f"  at the end, worlds with a joint beyond {args.near_limit} of its half-range: "
               f"{near.any(1).float().mean():.2f} ({', '.join(often) or 'none'})", flush=True)
         print_position_reach(record.box_positions, k, args.position_range, args.position_tolerance)
+
+
+def blended_prior(every: int, blend: int, dim: int, device: str, seed: int):
+    """A ``choose_skill`` for ``run_skill_rollouts`` called every control step: a skill from the prior every
+    ``every`` steps, its first ``blend`` steps (k + 1) / (blend + 1) of the way from the one before on the great
+    circle (the first skill of an episode unblended)."""
+    from safe_skills.skills.skill_sampler import sample_unit_sphere
+    from safe_skills.tasks.task_env import along_great_circle
+
+    gen = torch.Generator(device=device).manual_seed(seed + 31)
+    state: dict = {"t": 0, "from": None, "to": None}
+
+    def choose(box_pose: torch.Tensor, policy_state: torch.Tensor, switch: torch.Tensor) -> torch.Tensor:
+        t = state["t"]
+        state["t"] += 1
+        if t % every == 0:
+            fresh = sample_unit_sphere(box_pose.shape[0], dim, device, gen)
+            state["from"] = fresh if state["to"] is None else state["to"]
+            state["to"] = fresh
+        into = t % every
+        if t >= every and into < blend:
+            return along_great_circle(state["from"], state["to"], (into + 1) / (blend + 1))
+        return state["to"]
+
+    return choose
 
 
 def print_failures(record, names: list[str], t_train: int) -> None:
