@@ -104,6 +104,19 @@ def test_skill_stress_turns_by_the_angle_asked():
     assert torch.allclose((a * b).sum(-1), torch.cos(angle), atol=1e-5)
 
 
+def test_skill_stress_counts_a_failure_in_the_phase_of_its_step():
+    """The windows' edges: A held at steps 10..14, B at 15..19; a world that fails at 9 is not safe at A's start, at
+    14 it failed while held, at 15 and 19 after the switch, at 20 (past the window) and never it is safe."""
+    first = torch.tensor([9, 14, 15, 19, 20, 99])
+    a_start, switch_at, end = torch.full((6,), 10), torch.full((6,), 15), torch.full((6,), 20)
+    safe_at_a, during, at_switch, after = _skill_stress().phase_masks(first, a_start, switch_at, end,
+                                                                      torch.ones(6, dtype=torch.bool))
+    assert safe_at_a.tolist() == [False, True, True, True, True, True]
+    assert during.tolist() == [False, True, False, False, False, False]
+    assert at_switch.tolist() == [False, False, True, True, True, True]
+    assert after.tolist() == [False, False, True, True, False, False]
+
+
 def test_skill_stress_accounts_for_every_world(skill_checkpoint, tmp_path):
     import json
 

@@ -212,6 +212,16 @@ def test_continued_episodes_start_where_the_last_safe_one_ended():
                 assert went_on[:2] == [False, False]  # max_continued = 2: then from s_0
             else:
                 assert went_on[:2] == [True, True]
-    # an explicit reset restarts the count
-    env.reset(torch.tensor([True, False, False]))
-    assert env.continued_episodes.tolist()[0] == 0 and env.continued_episodes.tolist()[1] == 1
+    assert env.continued_episodes.tolist()[:2] == [1, 1]
+    # a fault always resets, continuation or not (and restarts the count)
+    start = env.layout.robot_qd_start
+    qd = env._views["joint_qd"].numpy()[:, start : start + 14].copy()
+    qd[0, 3] = math.nan
+    write_state(env, robot_qd=qd)
+    with torch.inference_mode():
+        obs, _, done, extras = env.step(actions)
+    assert done.tolist()[:2] == [True, False] and not bool(extras["time_outs"][0])
+    assert env.continued_episodes.tolist()[:2] == [0, 1] and torch.isfinite(obs["policy"]).all()
+    # an explicit reset restarts the count too
+    env.reset(torch.tensor([False, True, False]))
+    assert env.continued_episodes.tolist()[:2] == [0, 0]

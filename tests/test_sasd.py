@@ -240,6 +240,14 @@ def test_skill_sampler_holds_each_skill_a_random_number_of_steps_in_the_range():
     old = {k: v for k, v in state.items() if k != "hold_for"}  # a checkpoint from before the key: n for everyone
     other.load_state_dict(old)
     assert other.hold_for.eq(5).all()
+    # a resume that changed the holds: fixed n holds for n, a narrower range clamps into it
+    fixed = SkillSampler(num_envs=64, skill_dim=3, steps_per_skill=5, horizon=300, device="cpu", seed=9)
+    fixed.load_state_dict(state)
+    assert fixed.hold_for.eq(5).all()
+    narrow = SkillSampler(num_envs=64, skill_dim=3, steps_per_skill=4, horizon=300, device="cpu", seed=9,
+                          min_steps_per_skill=3)
+    narrow.load_state_dict(state)
+    assert bool(((narrow.hold_for >= 3) & (narrow.hold_for <= 4)).all())
 
 
 @pytest.mark.parametrize("low", [0, 6, 2.5, True])

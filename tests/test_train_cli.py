@@ -141,6 +141,9 @@ def test_continued_episodes_train_on_ambidex_and_bad_values_are_refused(tmp_path
                    f"resume={run_dir / 'checkpoints' / 'latest.pt'}", f"hydra.run.dir={tmp_path / 'resumed'}",
                    cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    resumed = EventAccumulator(str(tmp_path / "resumed"))
+    resumed.Reload()
+    assert [e.step for e in resumed.Scalars("Episodes/continued_share")] == [3]  # still on after the resume
     for bad, key in (("skill.continue_probability=1.5", "skill.continue_probability"),
                      ("skill.max_continued=0", "skill.max_continued"),
                      ("skill.min_steps_per_skill=4", "skill.min_steps_per_skill")):  # above n = 3

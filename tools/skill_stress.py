@@ -36,6 +36,18 @@ def at_angle(a: torch.Tensor, angle: torch.Tensor, generator: torch.Generator) -
     return torch.cos(angle).unsqueeze(-1) * a + torch.sin(angle).unsqueeze(-1) * other
 
 
+def phase_masks(first_unsafe: torch.Tensor, a_start: torch.Tensor, switch_at: torch.Tensor, end: torch.Tensor,
+                mine: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per world of ``mine``, from its first unsafe control step (0-based; past ``end`` when never): safe when A
+    starts (step ``a_start``), failed while A is held (steps a_start .. switch_at - 1), safe at the switch, failed in
+    the steps switch_at .. end - 1 on B."""
+    safe_at_a = mine & (first_unsafe >= a_start)
+    during = safe_at_a & (first_unsafe < switch_at)
+    safe_at_switch = safe_at_a & ~during
+    after = safe_at_switch & (first_unsafe < end)
+    return safe_at_a, during, safe_at_switch, after
+
+
 def main() -> None:
     """Parse the arguments, run the stress pattern in every world, print and write the per-cell table."""
     from safe_skills.commands.eval import build_eval_env
@@ -89,6 +101,7 @@ def main() -> None:
     never = horizon + 1
     first_unsafe = torch.full((n,), never, dtype=torch.long, device=dev)
     first_mask = torch.zeros(n, dtype=torch.int32, device=dev)
+    first_fault = torch.zeros(n, dtype=torch.bool, device=dev)
     obs = env.reset()
     with torch.no_grad():
         for t in range(horizon):
@@ -106,14 +119,13 @@ def main() -> None:
             fresh = unsafe & (first_unsafe == never) & (t < end)
             first_unsafe = torch.where(fresh, t, first_unsafe)
             first_mask = torch.where(fresh, extras["constraint_mask"].to(torch.int32), first_mask)
+            first_fault = torch.where(fresh, dones.to(torch.bool), first_fault)
     rows = []
     for k, (h, a) in enumerate(cells):
         mine = cell == k
-        safe_at_a = mine & (first_unsafe >= a_start)
-        during = safe_at_a & (first_unsafe < switch_at)
-        safe_at_switch = safe_at_a & ~during
-        after = safe_at_switch & (first_unsafe < end)
+        safe_at_a, during, safe_at_switch, after = phase_masks(first_unsafe, a_start, switch_at, end, mine)
         counts = {name: int((((first_mask[after] >> bit) & 1) > 0).sum()) for bit, name in enumerate(names)}
+        counts["fault"] = int(first_fault[after].sum())  # the state went non-finite (no constraint bit)
         rows.append({"hold": h, "angle_deg": a, "worlds": int(mine.sum()), "safe_at_start_of_a": int(safe_at_a.sum()),
                      "failed_while_held": int(during.sum()),
                      "fail_rate_while_held": float(during.sum()) / max(int(safe_at_a.sum()), 1),

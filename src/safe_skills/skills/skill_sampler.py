@@ -88,8 +88,12 @@ class SkillSampler:
                 "hold_for": self.hold_for.clone(), "generator": self.generator.get_state()}
 
     def load_state_dict(self, state: dict) -> None:
-        """Restore :meth:`state_dict` (shapes must match; a state from before hold lengths holds for n)."""
+        """Restore :meth:`state_dict` (shapes must match). The hold lengths are kept within this sampler's
+        [min_steps_per_skill, n] (a resume that changed them, or a state from before them, holds for n)."""
         self.skills.copy_(state["skills"])
         self.steps_held.copy_(state["steps_held"])
-        self.hold_for.copy_(state.get("hold_for", torch.full_like(self.hold_for, self.steps_per_skill)))
+        holds = state.get("hold_for", torch.full_like(self.hold_for, self.steps_per_skill)).to(self.hold_for)
+        if self.min_steps_per_skill == self.steps_per_skill:
+            holds = torch.full_like(self.hold_for, self.steps_per_skill)
+        self.hold_for.copy_(holds.clamp(self.min_steps_per_skill, self.steps_per_skill))
         self.generator.set_state(state["generator"])
