@@ -97,6 +97,8 @@ def main() -> None:
     skill_a = sample_unit_sphere(n, skills.skill_dim, dev, gen)
     skill_b = at_angle(skill_a, angle, gen)
     warm = sample_unit_sphere(n, skills.skill_dim, dev, gen)
+    # B's k-th control step for k < blend: (k + 1) / (blend + 1) of the way from A
+    on_the_way = [along_great_circle(skill_a, skill_b, (k + 1) / (args.blend + 1)) for k in range(args.blend)]
     names = list(CONSTRAINTS)
     never = horizon + 1
     first_unsafe = torch.full((n,), never, dtype=torch.long, device=dev)
@@ -109,9 +111,8 @@ def main() -> None:
                 warm = sample_unit_sphere(n, skills.skill_dim, dev, gen)
             into = t - switch_at  # control steps already on B (negative before the switch)
             on_b = skill_b
-            for k in range(args.blend):  # B's k-th control step: (k + 1) / (blend + 1) of the way from A
-                on_b = torch.where((into == k).unsqueeze(-1),
-                                   along_great_circle(skill_a, skill_b, (k + 1) / (args.blend + 1)), on_b)
+            for k, blended in enumerate(on_the_way):
+                on_b = torch.where((into == k).unsqueeze(-1), blended, on_b)
             z = torch.where((t < a_start).unsqueeze(-1), warm,
                             torch.where((t < switch_at).unsqueeze(-1), skill_a, on_b))
             obs, _, dones, extras = env.step(skills.act(obs["policy"], z, stochastic=False))

@@ -201,6 +201,7 @@ class AmbidexBoxEnv(WarpVecEnv):
         t = wp.to_torch
         self._actions_t = t(self._actions)
         self._episode_length_t = t(self._episode_length)
+        self._continued_t = t(self._continued)
         self._obs_t = t(self._obs)
         self._box_pose_t = t(self._box_pose)
         self._next_obs_t = t(self._next_obs)
@@ -428,7 +429,7 @@ class AmbidexBoxEnv(WarpVecEnv):
     @property
     def continued_episodes(self) -> torch.Tensor:
         """Per world, the episodes in a row so far that began where the one before ended (int32, device)."""
-        return wp.to_torch(self._continued)
+        return self._continued_t
 
     def _reset_masked_worlds(self) -> None:
         """Write s_0 into the worlds selected by ``_reset_world_mask`` and refresh their body poses."""

@@ -61,9 +61,13 @@ class SkillSampler:
         fresh = sample_unit_sphere(self.num_envs, self.skill_dim, self.device, self.generator)
         self.skills.copy_(torch.where(switch.unsqueeze(-1), fresh, self.skills))
         self.steps_held.masked_fill_(switch, 0)
-        if self.min_steps_per_skill < self.steps_per_skill:
-            self.hold_for.copy_(torch.where(switch, self._draw_holds(), self.hold_for))
+        self._redraw_holds(switch)
         return switch
+
+    def _redraw_holds(self, mask: torch.Tensor) -> None:
+        """New hold lengths for the worlds in ``mask`` (nothing to draw, and no random number used, when min = n)."""
+        if self.min_steps_per_skill < self.steps_per_skill:
+            self.hold_for.copy_(torch.where(mask, self._draw_holds(), self.hold_for))
 
     def _draw_holds(self) -> torch.Tensor:
         """Per world, a hold length uniform in [min_steps_per_skill, steps_per_skill] (n when they are equal)."""
@@ -79,8 +83,7 @@ class SkillSampler:
         fresh = sample_unit_sphere(self.num_envs, self.skill_dim, self.device, self.generator)
         self.skills.copy_(torch.where(mask.unsqueeze(-1), fresh, self.skills))
         self.steps_held.masked_fill_(mask, 0)
-        if self.min_steps_per_skill < self.steps_per_skill:
-            self.hold_for.copy_(torch.where(mask, self._draw_holds(), self.hold_for))
+        self._redraw_holds(mask)
 
     def state_dict(self) -> dict:
         """Skills, counters, hold lengths and the random generator's state (for checkpoints)."""
@@ -93,7 +96,5 @@ class SkillSampler:
         self.skills.copy_(state["skills"])
         self.steps_held.copy_(state["steps_held"])
         holds = state.get("hold_for", torch.full_like(self.hold_for, self.steps_per_skill)).to(self.hold_for)
-        if self.min_steps_per_skill == self.steps_per_skill:
-            holds = torch.full_like(self.hold_for, self.steps_per_skill)
-        self.hold_for.copy_(holds.clamp(self.min_steps_per_skill, self.steps_per_skill))
+        self.hold_for.copy_(holds.clamp(self.min_steps_per_skill, self.steps_per_skill))  # min = n: n everywhere
         self.generator.set_state(state["generator"])
