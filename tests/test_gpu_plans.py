@@ -18,8 +18,8 @@ from safe_skills.commands import preflight
 ROOT = Path(__file__).resolve().parents[1]
 PLANS = sorted((ROOT / "tools" / "fig7_plans").glob("*.txt"))
 SKILL_PLANS = sorted((ROOT / "tools" / "fig7_plans" / "skills").glob("*.txt"))
-SKILLS = {"sasd": ROOT / "results/checkpoints/h100-2026-12-16/sasd_eps005_seed0_it125.pt",
-          "sd": ROOT / "results/checkpoints/h100-2026-12-16/sd_seed0_it125.pt"}
+SKILLS = {"sasd": ROOT / "results/checkpoints/h100-2026-12-21/sasd_eps005_seed0_it300.pt",
+          "sd": ROOT / "results/checkpoints/h100-2026-12-21/sd_seed0_it300.pt"}
 
 
 def plan_runs(plan: Path) -> list[tuple[str, str, str, str, str, list[str]]]:
