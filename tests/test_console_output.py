@@ -184,3 +184,34 @@ def test_bad_log_settings_name_the_key(tmp_path, value):
     proc = run_cli(*MAIN_JOB, f"log.summary_every={value}", cwd=tmp_path)
     assert proc.returncode == 2 and "log.summary_every" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "runs").exists()
+
+
+def test_steps_per_second_counts_the_wall_clock_not_only_rsl_rl_lib_s_collect_and_learn_times(tmp_path, monkeypatch):
+    """On a GPU the work a rollout queues can finish outside rsl-rl-lib's collect and learn timers (they take no CUDA
+    synchronisation): the 2026-12-24 H200 runs printed 68,000 steps/s for 300 iterations that took twice the time
+    those figures imply. Here 0.5 s of logging per iteration, outside those timers, must show in the printed
+    throughput and in the done line's duration."""
+    from safe_skills.runners.sasd_runner import SASDRunner
+
+    real_report = SASDRunner._report_iteration
+
+    def slow_report(self, k, log, last):
+        time.sleep(0.5)
+        return real_report(self, k, log, last)
+
+    monkeypatch.setattr(SASDRunner, "_report_iteration", slow_report)
+    proc = run_cli("train", "env=pointmass", "+experiment=sasd_eps005", "env.num_envs=8", "device=cpu",
+                   "train.max_iterations=4", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    done = re.search(r"done: 4 iterations \(([\d,]+) env steps in this run, (\d+):(\d\d), ([\d,]+) steps/s\)",
+                     proc.stdout)
+    assert done, proc.stdout[-2000:]
+    steps, seconds, sps = (int(done[1].replace(",", "")), 60 * int(done[2]) + int(done[3]),
+                           int(done[4].replace(",", "")))
+    # the first iteration's sleep comes after its timer ends, the other three inside the wall clock between ends
+    assert seconds >= 1, done[0]
+    assert sps <= steps / 1.5, f"{sps} steps/s for {steps} steps and at least 1.5 s of logging: {done[0]}"
+    last = re.search(r"iteration 4/4 \| [\d,]+ env steps \| ([\d,]+) steps/s", proc.stdout)
+    assert last, proc.stdout[-2000:]
+    per_iteration = steps // 4  # the last iteration's wall time holds the third sleep: at least 0.5 s
+    assert int(last[1].replace(",", "")) <= per_iteration / 0.5, last[0]

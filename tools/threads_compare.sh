@@ -11,7 +11,8 @@
 #   omp1     OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 #   torch    threads=<cores>: torch's own default of one thread per core (what safe-skills did before threads=auto)
 # Each setup trains two AMBIDEX runs (SASD, epsilon 0.05, same seed) at once; env steps/s per run is read from
-# its final "[train] done:" line (env steps of this run over its collection and update time, set-up excluded).
+# its final "[train] done:" line (env steps of this run over the wall time of its iterations, set-up excluded;
+# before 2026-12-24 over its collection and update time).
 # OUT_DIR/<setup>_<a|b>/ holds each run and OUT_DIR/<setup>_<a|b>.log its console; OUT_DIR/threads_compare.md the table.
 set -euo pipefail
 out=${1:?usage: bash tools/threads_compare.sh OUT_DIR [ITERATIONS] [NUM_ENVS] [OVERRIDES...]}

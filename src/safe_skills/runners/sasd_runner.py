@@ -97,6 +97,12 @@ class SASDRunner(OnPolicyRunner):
         self._algorithm_update = self.alg.update
         self.alg.update = self._checked_update  # rsl-rl-lib's loop calls alg.update(): the guard goes around it
         self.iteration_times: list[tuple[float, float]] = []  # (collect, learn) seconds per iteration
+        # wall seconds per iteration, from one iteration's end to the next (logging and checkpoints included): what
+        # the progress line's steps/s divides by. rsl-rl-lib's collect and learn times leave out what runs after the
+        # update (logging, statistics, checkpoints): on the H200 of 2026-12-24, three runs sharing the card, their
+        # sum was half the wall time of 300 iterations (Perf/iteration_overhead_seconds logs the rest)
+        self.iteration_wall_seconds: list[float] = []
+        self._iteration_clock: float | None = None
         self.history: list[dict[str, float]] = []  # per finished iteration: env steps, safety rate, SASD/* stats
 
     # ------------------------------------------------------------------------------------------
@@ -145,6 +151,7 @@ class SASDRunner(OnPolicyRunner):
                 else 10**12)  # a time budget alone: rsl-rl-lib's loop runs until it is left
         self._learning = True
         self._set_policy_noise()
+        self._iteration_clock = time.perf_counter()
         try:
             with STOP.deferred():
                 super().learn(more, init_at_random_ep_len=init_at_random_ep_len)
@@ -232,6 +239,12 @@ class SASDRunner(OnPolicyRunner):
         self.completed_iterations = log["it"] + 1
         self._set_policy_noise()
         self.iteration_times.append((log["collect_time"], log["learn_time"]))
+        now = time.perf_counter()
+        started = self._iteration_clock
+        if started is None:  # rsl-rl-lib's loop run without learn(): its own times are all there is
+            started = now - log["collect_time"] - log["learn_time"]
+        self.iteration_wall_seconds.append(now - started)
+        self._iteration_clock = now
         steps = self.env_steps_per_iteration
         self.env_steps_this_run += steps
         k = self.completed_iterations
@@ -273,13 +286,15 @@ class SASDRunner(OnPolicyRunner):
         """TensorBoard scalars, the history and the progress line of finished iteration ``k``."""
         steps = self.env_steps_per_iteration
         stats = dict(getattr(self.alg, "iteration_stats", {}))
-        sps = steps / max(log["collect_time"] + log["learn_time"], 1e-9)
+        sps = steps / max(self.iteration_wall_seconds[-1], 1e-9)  # wall clock: what the run really takes
         writer = self.logger.writer
         if writer is not None:
             for key, value in stats.items():
                 writer.add_scalar(key, value, k)
             writer.add_scalar("Perf/env_steps", self.total_env_steps, k)
             writer.add_scalar("Perf/env_steps_per_second", sps, k)
+            writer.add_scalar("Perf/iteration_overhead_seconds",  # wall time outside rsl-rl-lib's two timers
+                              self.iteration_wall_seconds[-1] - log["collect_time"] - log["learn_time"], k)
         self.last_stats = {**stats, **{key: float(v) for key, v in self.env_safety_stats().items()}}
         self.history.append({"iteration": k, "env_steps": self.total_env_steps, **self.last_stats})
         if self.progress is not None:
@@ -385,8 +400,8 @@ class SASDRunner(OnPolicyRunner):
         return path
 
     def elapsed_training_seconds(self) -> float:
-        """Seconds spent in collection and learning during this process."""
-        return float(sum(c + u for c, u in self.iteration_times))
+        """Wall seconds of this process's iterations: collection, learning, logging and checkpoints."""
+        return float(sum(self.iteration_wall_seconds))
 
 
 def _tensors_of(tree, prefix: str = "") -> dict[str, torch.Tensor]:
