@@ -11,7 +11,8 @@ import shlex
 from pathlib import Path
 
 import pytest
-from omegaconf import OmegaConf
+import yaml
+from omegaconf import ListConfig, OmegaConf
 
 from safe_skills.commands import preflight
 
@@ -19,7 +20,10 @@ ROOT = Path(__file__).resolve().parents[1]
 PLANS = sorted((ROOT / "tools" / "fig7_plans").glob("*.txt"))
 SKILL_PLANS = sorted((ROOT / "tools" / "fig7_plans" / "skills").glob("*.txt"))
 SKILLS = {"sasd": ROOT / "results/checkpoints/h100-2026-12-21/sasd_eps005_seed0_it300.pt",
-          "sd": ROOT / "results/checkpoints/h100-2026-12-21/sd_seed0_it300.pt"}
+          "sd": ROOT / "results/checkpoints/h100-2026-12-21/sd_seed0_it300.pt",
+          # the repertoires of tools/fig7_plans/skills/composition.txt (H200, 2026-12-24): the runs resume on them
+          **{name: ROOT / f"results/checkpoints/h200-2026-12-24-composition/{name}_seed0_it300.pt"
+             for name in ("sasd_h5", "sasd_h5c05", "sasd_e002h5c05")}}
 
 
 def plan_runs(plan: Path) -> list[tuple[str, str, str, str, str, list[str]]]:
@@ -83,4 +87,8 @@ def test_every_skill_plan_run_passes_train_s_checks(plan, tmp_path):
         checked = preflight.run("train", [*args, *extra], multirun=False)
         for override in extra:  # each override of the plan reaches the run's config as written
             key, value = override.split("=", 1)
-            assert str(OmegaConf.select(checked.cfg, key.lstrip("+"))) == value, f"{plan.name}: {name}: {override}"
+            got = OmegaConf.select(checked.cfg, key.lstrip("+"))
+            if isinstance(got, ListConfig):  # a list override, e.g. input_scale=[10,10,...]: compare the values
+                assert OmegaConf.to_container(got) == yaml.safe_load(value), f"{plan.name}: {name}: {override}"
+            else:
+                assert str(got) == value, f"{plan.name}: {name}: {override}"

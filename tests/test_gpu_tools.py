@@ -124,3 +124,64 @@ def test_fig7_call_seconds_past_the_device_limit_are_cut_so_the_call_still_colle
     bad = subprocess.run(["bash", str(TOOL.parent / "gpu_fig7.sh"), "more", str(out), "ten"], capture_output=True,
                          text=True, env=env, timeout=60)
     assert bad.returncode == 2 and "whole number of seconds" in bad.stderr
+
+
+def test_fig7_skills_over_15_mib_come_back_without_their_safety_critics(tmp_path):
+    """Three slim repertoires with their safety critics (8 MB each) made a skills.tgz the device dropped
+    (2026-12-24): over 15 MiB, collect sends the policies and phi alone (`--keep policy`) and says so."""
+    import sys
+
+    import torch
+
+    from safe_skills.runners.checkpoints import load_checkpoint
+
+    committed = Path(__file__).resolve().parents[1] / "results" / "checkpoints" / "h200-2026-12-24-composition"
+    base = load_checkpoint(committed / "sasd_h5_seed0_it300.pt")
+    work, out = tmp_path / "work", tmp_path / "out"
+    (work / "skills").mkdir(parents=True)
+    generator = torch.Generator().manual_seed(0)
+    for name in ("sasd_a", "sasd_b", "sasd_c"):  # incompressible stand-ins for the critics' 6.5 MB
+        critic = {"weight": torch.randn(1_400_000, generator=generator)}
+        torch.save({**base, "safety_critic_state_dict": critic}, work / "skills" / f"{name}.pt")
+        (work / "skills" / f"{name}.log").write_text(f"{name[-1]} training log\n")
+    env = {"PATH": f"{Path(sys.executable).parent}:/usr/bin:/bin", "HOME": str(tmp_path), "FIG7_WORK": str(work)}
+    done = subprocess.run(["bash", str(TOOL.parent / "gpu_fig7.sh"), "more", str(out), "30"], capture_output=True,
+                          text=True, env=env, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "exceed 15 MiB: sent without them" in done.stdout, done.stdout
+    assert (out / "skills.tgz").stat().st_size <= 15 * 1024 * 1024
+    unpacked = tmp_path / "unpacked"
+    unpacked.mkdir()
+    subprocess.run(["tar", "xzf", str(out / "skills.tgz"), "-C", str(unpacked)], check=True)
+    for name in ("sasd_a", "sasd_b", "sasd_c"):
+        slim = load_checkpoint(unpacked / f"{name}.pt")
+        assert "safety_critic_state_dict" not in slim
+        assert all(torch.equal(slim["actor_state_dict"][k], v) for k, v in base["actor_state_dict"].items())
+    assert (unpacked / "sasd_a.log").read_text() == "a training log\n"  # the runs' other files come back as before
+
+
+def test_fig7_hrl_starts_no_run_on_skills_still_training_here(tmp_path):
+    """A run of the plan on a repertoire this machine is still training would compose half-trained skills: the
+    hrl phase leaves it for a later call, by name, and starts the others (here one on committed skills, which
+    then fails at once on this machine without CUDA: what matters is that it was launched)."""
+    work, out = tmp_path / "work", tmp_path / "out"
+    (work / "skills").mkdir(parents=True)
+    (work / "warmed").write_text("")  # no warm-up rollout
+    training = subprocess.Popen(["sleep", "60"])
+    try:
+        (work / "skills" / "sasd_new.pid").write_text(f"{training.pid}\n")
+        plan = tmp_path / "plan.txt"
+        plan.write_text("# NAME TASK METHOD SEED ENV_STEPS\n"
+                        "ori_new_s0   orientation sasd_new 0 1000\n"
+                        "ori_given_s0 orientation sasd_old 0 1000\n")
+        committed = Path(__file__).resolve().parents[1] / "results" / "checkpoints" / "h100-2026-12-21"
+        env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "FIG7_WORK": str(work),
+               "SKILLS_SASD_OLD": str(committed / "sasd_eps005_seed0_it300.pt")}
+        done = subprocess.run(["bash", str(TOOL.parent / "gpu_fig7.sh"), "hrl", str(out), "20", str(plan)],
+                              capture_output=True, text=True, env=env, timeout=120)
+    finally:
+        training.kill()
+    assert done.returncode == 0, done.stderr
+    assert "ori_new_s0: its skills (sasd_new) are still training here: not started" in done.stdout, done.stdout
+    assert "ori_given_s0 started" in done.stdout and "ori_new_s0 started" not in done.stdout
+    assert "1 runs started" in done.stdout

@@ -7,9 +7,11 @@
 #       warm Warp's kernel cache with a 2-step rollout, then train SASD (eps 0.05) and SD (or SKILL_PLAN's runs)
 #       side by side for SKILL_ITERATIONS iterations each; wait until the call's CALL_SECONDS are nearly up; collect
 #   bash tools/gpu_fig7.sh hrl OUT CALL_SECONDS PLAN [RESUME_DIR]
-#       wait for the skills (if they are still training here), write their slim checkpoints, then launch every
-#       run of PLAN (tools/fig7_plans/*.txt) that has not finished: resumed from this machine's latest.pt, else
-#       from RESUME_DIR/<name>.pt (brought back by an earlier session), else fresh; wait; collect
+#       wait for the skills (if they are still training here, until 120 s before the call's end), write their slim
+#       checkpoints, then launch every run of PLAN (tools/fig7_plans/*.txt) that has not finished and whose skills
+#       are not still training here (those wait for a later hrl call; `more` starts nothing): resumed from this
+#       machine's latest.pt, else from RESUME_DIR/<name>.pt (brought back by an earlier session), else fresh; wait;
+#       collect
 #   bash tools/gpu_fig7.sh more OUT CALL_SECONDS          # the runs go on; collected at the end of the call
 #   bash tools/gpu_fig7.sh eval OUT CALL_SECONDS          # zero-shot goal following of EVAL_SKILLS; collect
 #   bash tools/gpu_fig7.sh restore-cache WARP_CACHE_TGZ   # before the first run on a fresh machine: the Warp kernel
@@ -29,11 +31,12 @@
 #
 # What comes back (at most 8 files, 16 MiB each): session.log, logs.tgz (nvidia-smi, versions, every log, the
 # eval), runs.tgz (TensorBoard events and configs of every run), skills.tgz (the slim skill checkpoints and
-# their runs' events), hrl_ckpts.tgz (each downstream run's latest.pt, optimiser states included, so that a
-# later session resumes exactly; split into .aa/.ab when over 15 MB; the smallest first, up to FIG7_CKPT_MB = 44 MB
-# (45 at most) and to what the call's other files leave of 60 MB, since the device sends back about 64 MB a call and
-# a lost part spoils the archive: SafeRL's checkpoints, 25 MB each with its safety critic, are the first left out;
-# session.log names those), warp_cache.tgz (once, if under 15 MB).
+# their runs' events; without the safety critics, `--keep policy`, when those make it exceed 15 MiB), hrl_ckpts.tgz
+# (each downstream run's latest.pt, optimiser states included, so that a later session resumes exactly; split into
+# .aa/.ab when over 15 MB; the smallest first, up to FIG7_CKPT_MB = 44 MB (45 at most) and to what the call's other
+# files leave of 60 MB, since the device sends back about 64 MB a call and a lost part spoils the archive: SafeRL's
+# checkpoints, 25 MB each with its safety critic, are the first left out; session.log names those), warp_cache.tgz
+# (once, if under 15 MB).
 # A skill run's full checkpoint (28 MB with its optimiser states) does not fit beside them: `skills` resumes one
 # from RESUME_DIR/skill_<name>.pt, but bringing it back is left to a call of its own.
 set -uo pipefail
@@ -100,9 +103,30 @@ what else this call sends): ${left_out[*]}"
   fi
 }
 
+send_skills() {  # skills.tgz: the slim checkpoints with their safety critics when under 15 MiB, else without them
+  # (three repertoires with their critics, 8 MB each, did not come back on 2026-12-24: the device drops a file over
+  # 16 MiB); the critics stay on the machine for `eval`, the policies and phi are what HRL and the tree need
+  local mib=$(( 1024 * 1024 )) ck name policies=$work/skills_policy
+  tar czf "$out/skills.tgz" -C "$skills" --exclude=checkpoints --exclude='*.pid' . 2>/dev/null
+  [ "$(stat -c %s "$out/skills.tgz" 2>/dev/null || echo 0)" -le $(( 15 * mib )) ] && return 0
+  rm -rf "$policies" && mkdir -p "$policies"
+  for ck in "$skills"/*.pt; do
+    [ -f "$ck" ] || continue
+    name=$(basename "$ck")
+    python3 "$here/tools/slim_checkpoint.py" "$ck" "$policies/$name" --keep policy 2>> "$out/session.log" > /dev/null
+  done
+  # beside the policy copies, the runs' other files as before (logs, events, configs)
+  tar cf - -C "$skills" --exclude=checkpoints --exclude='*.pid' --exclude='./*.pt' . 2>/dev/null | tar xf - -C "$policies"
+  tar czf "$out/skills.tgz" -C "$policies" . 2>/dev/null
+  local size; size=$(stat -c %s "$out/skills.tgz" 2>/dev/null || echo 0)
+  log "skills.tgz: the slim checkpoints with their safety critics exceed 15 MiB: sent without them (--keep policy," \
+      "$(( size / mib )) MiB); the full ones stay in $skills"
+  [ "$size" -le $(( 15 * mib )) ] || log "skills.tgz is still over 15 MiB: the device will drop it (fewer repertoires a call)"
+}
+
 collect() {
   slim_skills
-  tar czf "$out/skills.tgz" -C "$skills" --exclude=checkpoints --exclude='*.pid' . 2>/dev/null
+  send_skills
   tar czf "$out/runs.tgz" -C "$runs" --exclude=checkpoints --exclude='*.pid' . 2>/dev/null
   (cd "$runs" && ls -d */checkpoints/latest.pt 2>/dev/null | while read -r ck; do
      name=${ck%%/*}; mkdir -p "$work/ckpts"; cp -L "$ck" "$work/ckpts/$name.pt"; done)
@@ -154,7 +178,11 @@ start_runs() {  # start_runs PLAN [RESUME_DIR]: every unfinished run of PLAN, de
           train.save_interval=10 hydra.run.dir="$dir")
     case "$method" in
       saferl) args+=(algo=saferl) ;;
-      *) sk=$(skills_for "$method")
+      *) if [ "${FIG7_SKILLS:-}" != given ] && running "$skills/$method.pid"; then  # not on half-trained skills
+           log "$name: its skills ($method) are still training here: not started (repeat this hrl call later)"
+           continue
+         fi
+         sk=$(skills_for "$method")
          [ -f "$sk" ] || { log "$name: no skills $method (a skill run of this machine or SKILLS_${method^^})"; continue; }
          args+=(skills="$sk") ;;
     esac
@@ -181,8 +209,8 @@ case "$phase" in
       log "waiting for the skills to finish"; wait_for 120 $(skill_pids)
     fi
     slim_skills
-    start_runs "$plan" "$resume_dir"
-    wait_for 40 $(run_pids)
+    start_runs "$plan" "$resume_dir"  # a run on a repertoire still training here waits for a later hrl call
+    wait_for 40 $(skill_pids) $(run_pids)
     collect ;;
   more)
     wait_for 40 $(skill_pids) $(run_pids)
