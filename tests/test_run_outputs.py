@@ -150,3 +150,18 @@ def test_hrl_env_step_budget_is_never_overshot(tmp_path):
     assert proc.returncode == 2 and "train.max_env_steps=10 is not allowed" in proc.stderr
     assert "16 env steps" in proc.stderr and "Traceback" not in proc.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_the_logger_drops_a_key_s_nan_steps_only_where_it_is_finite_at_another_step():
+    """rsl-rl-lib averages each per-step log key over an iteration: a NaN before the first finished episode would
+    make the mean NaN, so those steps go; a key NaN at every step stays (nothing to average yet). Numbers and
+    tensors of any shape, in one read per device."""
+    from safe_skills.runners.run_logger import _without_nan_before_finite
+
+    nan = float("nan")
+    steps = [{"a": torch.tensor(nan), "b": 1.0, "c": torch.tensor([nan, 1.0]), "d": torch.tensor(2)},
+             {"a": torch.tensor(0.5), "b": nan, "c": torch.tensor(nan), "d": torch.tensor(3)}]
+    kept = _without_nan_before_finite(steps)
+    assert [list(log) for log in kept] == [["b", "c", "d"], ["a", "c", "d"]]
+    assert kept[1]["a"] is steps[1]["a"] and kept[0]["b"] == 1.0 and kept[1]["d"] is steps[1]["d"]
+    assert _without_nan_before_finite([]) == [] and _without_nan_before_finite([{}]) == [{}]

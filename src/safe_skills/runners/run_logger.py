@@ -72,13 +72,29 @@ class RunLogger(Logger):
             self.on_iteration(kwargs)
 
 
-def _is_finite(value) -> bool:
-    return bool(torch.isfinite(torch.as_tensor(value, dtype=torch.float32)).all())
+def _finite_flags(values: list) -> list[bool]:
+    """Whether each value (a number or a tensor) is finite everywhere, read from each device in one transfer: one
+    host synchronisation per device per iteration, not one per value and step (about 700 on AMBIDEX, each a wait
+    for the card, which a card shared by several runs makes long)."""
+    flags: dict[torch.device, list[tuple[int, torch.Tensor]]] = {}
+    for i, value in enumerate(values):
+        tensor = value if torch.is_tensor(value) else torch.as_tensor(value, dtype=torch.float32)
+        flags.setdefault(tensor.device, []).append((i, torch.isfinite(tensor.float()).all()))
+    finite = [False] * len(values)
+    for items in flags.values():
+        for (i, _), flag in zip(items, torch.stack([flag for _, flag in items]).tolist()):
+            finite[i] = bool(flag)
+    return finite
 
 
 def _without_nan_before_finite(step_logs: list[dict]) -> list[dict]:
     """The iteration's per-step ``extras["log"]`` dicts without the NaN entries of keys that are finite at
     another step of the iteration (a key that is NaN at every step stays: nothing to average yet)."""
-    finite_keys = {key for log in step_logs for key, value in log.items() if _is_finite(value)}
-    return [{key: value for key, value in log.items() if key not in finite_keys or _is_finite(value)}
-            for log in step_logs]
+    entries = [(step, key, value) for step, log in enumerate(step_logs) for key, value in log.items()]
+    finite = _finite_flags([value for _, _, value in entries])
+    finite_keys = {key for (_, key, _), ok in zip(entries, finite) if ok}
+    kept: list[dict] = [{} for _ in step_logs]
+    for (step, key, value), ok in zip(entries, finite):
+        if ok or key not in finite_keys:
+            kept[step][key] = value
+    return kept
