@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import torch
@@ -125,13 +125,22 @@ def nonfinite_entries(payload: Mapping, skip: Iterable[str] = NOT_STATE) -> list
     for key, value in payload.items():
         if key not in skip:
             walk(value, str(key))
-    by_device: dict[torch.device, list[tuple[str, torch.Tensor]]] = {}
-    for name, tensor in tensors:
-        by_device.setdefault(tensor.device, []).append((name, tensor))
-    for entries in by_device.values():
-        flags = torch.stack([torch.isfinite(t).all() for _, t in entries]).tolist()
-        bad += [name for (name, _), ok in zip(entries, flags) if not ok]
-    return bad
+    flags = finite_flags([tensor for _, tensor in tensors])
+    return bad + [name for (name, _), ok in zip(tensors, flags) if not ok]
+
+
+def finite_flags(tensors: Sequence[torch.Tensor]) -> list[bool]:
+    """Whether each tensor is finite everywhere, read in one transfer per device: one host synchronisation per
+    device, not one per tensor (each a wait for the card, which a card shared by several runs makes long)."""
+    by_device: dict[torch.device, list[int]] = {}
+    for i, tensor in enumerate(tensors):
+        by_device.setdefault(tensor.device, []).append(i)
+    flags = [True] * len(tensors)
+    for indices in by_device.values():
+        read = torch.stack([torch.isfinite(tensors[i]).all() for i in indices]).tolist()
+        for i, ok in zip(indices, read):
+            flags[i] = bool(ok)
+    return flags
 
 
 @dataclass(frozen=True)

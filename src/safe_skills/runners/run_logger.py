@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import torch
 
 from rsl_rl.utils.logger import Logger
+from safe_skills.runners.finite_guard import finite_flags
 from safe_skills.runners.progress import hidden_output
 
 
@@ -72,26 +74,16 @@ class RunLogger(Logger):
             self.on_iteration(kwargs)
 
 
-def _finite_flags(values: list) -> list[bool]:
-    """Whether each value (a number or a tensor) is finite everywhere, read from each device in one transfer: one
-    host synchronisation per device per iteration, not one per value and step (about 700 on AMBIDEX, each a wait
-    for the card, which a card shared by several runs makes long)."""
-    flags: dict[torch.device, list[tuple[int, torch.Tensor]]] = {}
-    for i, value in enumerate(values):
-        tensor = value if torch.is_tensor(value) else torch.as_tensor(value, dtype=torch.float32)
-        flags.setdefault(tensor.device, []).append((i, torch.isfinite(tensor.float()).all()))
-    finite = [False] * len(values)
-    for items in flags.values():
-        for (i, _), flag in zip(items, torch.stack([flag for _, flag in items]).tolist()):
-            finite[i] = bool(flag)
-    return finite
-
-
 def _without_nan_before_finite(step_logs: list[dict]) -> list[dict]:
     """The iteration's per-step ``extras["log"]`` dicts without the NaN entries of keys that are finite at
-    another step of the iteration (a key that is NaN at every step stays: nothing to average yet)."""
+    another step of the iteration (a key that is NaN at every step stays: nothing to average yet). The tensors
+    are read in one transfer per device (:func:`finite_flags`), not one host synchronisation per value and step
+    (about 700 an iteration on AMBIDEX)."""
     entries = [(step, key, value) for step, log in enumerate(step_logs) for key, value in log.items()]
-    finite = _finite_flags([value for _, _, value in entries])
+    finite = [True if torch.is_tensor(value) else math.isfinite(float(value)) for _, _, value in entries]
+    tensors = [i for i, (_, _, value) in enumerate(entries) if torch.is_tensor(value)]
+    for i, ok in zip(tensors, finite_flags([entries[i][2] for i in tensors])):
+        finite[i] = ok
     finite_keys = {key for (_, key, _), ok in zip(entries, finite) if ok}
     kept: list[dict] = [{} for _ in step_logs]
     for (step, key, value), ok in zip(entries, finite):

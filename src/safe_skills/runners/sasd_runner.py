@@ -102,7 +102,7 @@ class SASDRunner(OnPolicyRunner):
         # update (logging, statistics, checkpoints): on the H200 of 2026-12-24, three runs sharing the card, their
         # sum was half the wall time of 300 iterations (Perf/iteration_overhead_seconds logs the rest)
         self.iteration_wall_seconds: list[float] = []
-        self._iteration_clock: float | None = None
+        self._iteration_clock = time.perf_counter()  # set again when learn() starts
         self.history: list[dict[str, float]] = []  # per finished iteration: env steps, safety rate, SASD/* stats
 
     # ------------------------------------------------------------------------------------------
@@ -240,10 +240,7 @@ class SASDRunner(OnPolicyRunner):
         self._set_policy_noise()
         self.iteration_times.append((log["collect_time"], log["learn_time"]))
         now = time.perf_counter()
-        started = self._iteration_clock
-        if started is None:  # rsl-rl-lib's loop run without learn(): its own times are all there is
-            started = now - log["collect_time"] - log["learn_time"]
-        self.iteration_wall_seconds.append(now - started)
+        self.iteration_wall_seconds.append(now - self._iteration_clock)
         self._iteration_clock = now
         steps = self.env_steps_per_iteration
         self.env_steps_this_run += steps
