@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -169,3 +170,47 @@ def test_skill_reach_blended_prior_switches_every_k_and_blends_the_first_steps()
     plain = tool.blended_prior(4, 0, 3, "cpu", seed=0)
     same = [plain(box, state, mask) for _ in range(12)]
     assert torch.equal(same[4], z[7]) and torch.equal(same[8], z[10])  # the same draws without the blend
+
+
+def _phi_sensitivity():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("phi_sensitivity", TOOLS / "phi_sensitivity.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    return tool
+
+
+def test_phi_sensitivity_reads_a_known_encoder_and_is_not_fooled_by_no_grad():
+    tool = _phi_sensitivity()
+    weights = torch.zeros(3, 12)
+    weights[0, 1] = 10.0  # phi_0 = 10 y
+    weights[1, 6] = 3.0  # phi_1 = 3 R[1, 0] = 3 sin(yaw)
+    encoder = torch.nn.Linear(12, 3, bias=False)
+    encoder.weight.data.copy_(weights)
+
+    @torch.no_grad()
+    def under_no_grad(pose):
+        return encoder(pose)
+
+    result = tool.sensitivity(encoder, 0.42, 0.0, 0.8, yaws=(0.0,))
+    assert result["gains"] == pytest.approx([0.0, 10.0, 3.0], abs=1e-5)
+    assert result["singular_values"] == pytest.approx([10.0, 3.0, 0.0], abs=1e-5)
+    with pytest.raises(ValueError, match="no gradient"):  # not a Jacobian of zeros
+        tool.sensitivity(under_no_grad, 0.42, 0.0, 0.8)
+    turned = tool.sensitivity(encoder, 0.42, 0.0, 0.8, yaws=(math.pi / 3,))  # d sin / d yaw = cos
+    assert turned["gains"][2] == pytest.approx(3.0 * math.cos(math.pi / 3), abs=1e-5)
+    pose = tool.planar_box_pose(torch.tensor([0.1, -0.2, math.pi / 2]), 0.8)
+    assert pose[:3].tolist() == pytest.approx([0.1, -0.2, 0.8])
+    assert pose[3:].tolist() == pytest.approx([0, -1, 0, 1, 0, 0, 0, 0, 1], abs=1e-6)  # row-major R_z(pi/2)
+
+
+def test_phi_sensitivity_on_a_committed_repertoire_respects_phi_s_lipschitz_bound(tmp_path):
+    ckpt = Path(__file__).resolve().parents[1] / "results/checkpoints/h100-2026-12-21/sasd_eps005_seed0_it300.pt"
+    done = run_tool("phi_sensitivity.py", str(ckpt), cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-3000:]
+    values = [float(v) for v in done.stdout.splitlines()[2].split("singular values")[1].split("/")]
+    assert len(values) == 3 and values == sorted(values, reverse=True) and values[0] > 0
+    assert values[0] <= 10.0 * 1.02  # LSD's phi is 1-Lipschitz in its input, which is the position x 10
+    missing = run_tool("phi_sensitivity.py", str(tmp_path / "none.pt"), cwd=tmp_path)
+    assert missing.returncode == 1 and "no checkpoint at" in missing.stderr and "Traceback" not in missing.stderr
