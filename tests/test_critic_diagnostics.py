@@ -15,6 +15,16 @@ from conftest import SKILL_RUN
 TOOLS = Path(__file__).resolve().parents[1] / "tools"
 
 
+def load_tool(name: str):
+    """The module of tools/NAME.py, imported by its path (tools/ is not a package)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, TOOLS / f"{name}.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    return tool
+
+
 def run_tool(name: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(TOOLS / name), *args], capture_output=True, text=True, timeout=600,
                           cwd=cwd)
@@ -62,13 +72,10 @@ def test_failure_states_names_a_missing_checkpoint(tmp_path):
 
 def test_concentration_scale_keeps_the_mean_and_shrinks_the_std():
     import argparse
-    import importlib.util
 
     from safe_skills.models.distributions import BetaPolicyDistribution
 
-    spec = importlib.util.spec_from_file_location("failure_states", TOOLS / "failure_states.py")
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
+    tool = load_tool("failure_states")
     raw = torch.randn(64, 2, 3)
     trained = BetaPolicyDistribution(3, init_std=0.25)
     trained.update(raw)
@@ -88,11 +95,7 @@ def test_failure_states_refuses_a_bad_concentration_scale(value, skill_checkpoin
 
 
 def _skill_stress():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("skill_stress", TOOLS / "skill_stress.py")
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
+    tool = load_tool("skill_stress")
     return tool
 
 
@@ -150,11 +153,7 @@ def test_skill_stress_names_a_missing_checkpoint(tmp_path):
 
 
 def test_skill_reach_blended_prior_switches_every_k_and_blends_the_first_steps():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("skill_reach", TOOLS / "skill_reach.py")
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
+    tool = load_tool("skill_reach")
     choose = tool.blended_prior(4, 2, 3, "cpu", seed=0)
     box, state, mask = torch.zeros(6, 12), torch.zeros(6, 46), torch.ones(6, dtype=torch.bool)
     z = [choose(box, state, mask) for _ in range(12)]
@@ -172,17 +171,10 @@ def test_skill_reach_blended_prior_switches_every_k_and_blends_the_first_steps()
     assert torch.equal(same[4], z[7]) and torch.equal(same[8], z[10])  # the same draws without the blend
 
 
-def _phi_sensitivity():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("phi_sensitivity", TOOLS / "phi_sensitivity.py")
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
-    return tool
 
 
 def test_phi_sensitivity_reads_a_known_encoder_and_is_not_fooled_by_no_grad():
-    tool = _phi_sensitivity()
+    tool = load_tool("phi_sensitivity")
     weights = torch.zeros(3, 12)
     weights[0, 1] = 10.0  # phi_0 = 10 y
     weights[1, 6] = 3.0  # phi_1 = 3 R[1, 0] = 3 sin(yaw)
