@@ -206,3 +206,6 @@ def test_phi_sensitivity_on_a_committed_repertoire_respects_phi_s_lipschitz_boun
     assert values[0] <= 10.0 * 1.02  # LSD's phi is 1-Lipschitz in its input, which is the position x 10
     missing = run_tool("phi_sensitivity.py", str(tmp_path / "none.pt"), cwd=tmp_path)
     assert missing.returncode == 1 and "no checkpoint at" in missing.stderr and "Traceback" not in missing.stderr
+    (tmp_path / "corrupt.pt").write_bytes(b"not a checkpoint")
+    corrupt = run_tool("phi_sensitivity.py", str(tmp_path / "corrupt.pt"), cwd=tmp_path)
+    assert corrupt.returncode == 1 and "cannot be read" in corrupt.stderr and "Traceback" not in corrupt.stderr

@@ -54,6 +54,7 @@ def sensitivity(encode: Callable[[torch.Tensor], torch.Tensor], x: float, y: flo
 def main() -> None:
     """Parse the arguments and print one block per checkpoint."""
     from safe_skills.envs.ambidex_box_cfg import EnvCfg
+    from safe_skills.runners.checkpoints import CheckpointError
     from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -66,7 +67,10 @@ def main() -> None:
     for path in args.checkpoints:
         if not path.is_file():
             raise SystemExit(f"phi_sensitivity: no checkpoint at {path}")
-        ckpt = read_skill_checkpoint(path)
+        try:
+            ckpt = read_skill_checkpoint(path)
+        except CheckpointError as error:
+            raise SystemExit(f"phi_sensitivity: {error}")
         if int(ckpt.payload["fingerprint"]["discovery_dim"]) != 12:
             raise SystemExit(f"phi_sensitivity: {path} is not an AMBIDEX repertoire (phi reads "
                              f"{ckpt.payload['fingerprint']['discovery_dim']} values, not the 12 of the box pose)")
