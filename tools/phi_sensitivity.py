@@ -21,15 +21,16 @@ from pathlib import Path
 
 import torch
 
+from safe_skills.rotations import yaw_rotation
+
 COORDINATES = ("x (per m)", "y (per m)", "yaw (per rad)")
 
 
 def planar_box_pose(q: torch.Tensor, height: float) -> torch.Tensor:
     """The 12-value box pose (position, row-major rotation matrix) of a box at (x, y, yaw) = ``q`` on a table."""
     x, y, yaw = q.unbind(-1)
-    c, s = torch.cos(yaw), torch.sin(yaw)
-    zero, one = torch.zeros_like(x), torch.ones_like(x)
-    return torch.stack([x, y, zero + height, c, -s, zero, s, c, zero, zero, zero, one], dim=-1)
+    position = torch.stack([x, y, torch.full_like(x, height)], dim=-1)
+    return torch.cat([position, yaw_rotation(yaw).flatten(-2)], dim=-1)
 
 
 def planar_jacobian(encode: Callable[[torch.Tensor], torch.Tensor], x: float, y: float, yaw: float,
