@@ -185,3 +185,63 @@ def test_fig7_hrl_starts_no_run_on_skills_still_training_here(tmp_path):
     assert "ori_new_s0: its skills (sasd_new) are still training here: not started" in done.stdout, done.stdout
     assert "ori_given_s0 started" in done.stdout and "ori_new_s0 started" not in done.stdout
     assert "1 runs started" in done.stdout
+
+
+def _saving_run(run_dir: Path) -> subprocess.Popen:
+    """A stand-in for a detached run: on SIGINT it writes checkpoints/latest.pt and exits, as training does."""
+    script = (f'trap \'mkdir -p "{run_dir}/checkpoints"; echo saved > "{run_dir}/checkpoints/latest.pt"; exit 130\' INT;'
+              " while :; do sleep 0.1; done")
+    return subprocess.Popen(["bash", "-c", script])
+
+
+def test_fig7_stop_saves_the_named_runs_and_brings_back_their_checkpoints(tmp_path):
+    """`stop OUT S NAME` sends one SIGINT to NAME's run alone (the others go on), waits for its checkpoint and
+    collects it; an unknown name is said, not ignored; the collection reports its own duration."""
+    work, out = tmp_path / "work", tmp_path / "out"
+    runs = work / "runs"
+    runs.mkdir(parents=True)
+    stopped, kept = _saving_run(runs / "hrl_a"), _saving_run(runs / "hrl_b")
+    try:
+        (runs / "hrl_a.pid").write_text(f"{stopped.pid}\n")
+        (runs / "hrl_b.pid").write_text(f"{kept.pid}\n")
+        env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "FIG7_WORK": str(work), "FIG7_COLLECT_SECONDS": "5"}
+        done = subprocess.run(["bash", str(TOOL.parent / "gpu_fig7.sh"), "stop", str(out), "30", "hrl_a", "nosuch"],
+                              capture_output=True, text=True, env=env, timeout=60)
+        assert done.returncode == 0, done.stderr
+        assert stopped.wait(timeout=5) == 130
+        assert kept.poll() is None  # not named: still running
+    finally:
+        stopped.kill()
+        kept.kill()
+    assert "SIGINT to hrl_a" in done.stdout and "SIGINT to hrl_b" not in done.stdout
+    assert "stop: no run nosuch on this machine" in done.stdout
+    assert "collected in" in done.stdout
+    listed = subprocess.run(["tar", "tzf", str(out / "hrl_ckpts.tgz")], capture_output=True, text=True,
+                            check=True).stdout.split()
+    assert listed == ["hrl_a.pt"]
+
+
+def test_fig7_runs_are_left_the_collect_margin_and_a_bad_margin_is_refused(tmp_path):
+    """With a run still going, `more OUT 20` and FIG7_COLLECT_SECONDS=15 collects after about 5 s, not at 20 s
+    (the collection needs that time before the call's end); a margin that is not a number of seconds is refused."""
+    import time
+
+    work, out = tmp_path / "work", tmp_path / "out"
+    (work / "runs").mkdir(parents=True)
+    running = subprocess.Popen(["sleep", "60"])
+    try:
+        (work / "runs" / "hrl_a.pid").write_text(f"{running.pid}\n")
+        env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "FIG7_WORK": str(work), "FIG7_COLLECT_SECONDS": "15"}
+        started = time.monotonic()
+        done = subprocess.run(["bash", str(TOOL.parent / "gpu_fig7.sh"), "more", str(out), "20"], capture_output=True,
+                              text=True, env=env, timeout=60)
+        took = time.monotonic() - started
+        assert running.poll() is None  # `more` stops nothing
+    finally:
+        running.kill()
+    assert done.returncode == 0, done.stderr
+    assert 4 <= took < 14, took
+    env["FIG7_COLLECT_SECONDS"] = "a minute"
+    bad = subprocess.run(["bash", str(TOOL.parent / "gpu_fig7.sh"), "more", str(out), "20"], capture_output=True,
+                         text=True, env=env, timeout=60)
+    assert bad.returncode == 2 and "FIG7_COLLECT_SECONDS must be a whole number" in bad.stderr

@@ -14,11 +14,17 @@
 #       collect
 #   bash tools/gpu_fig7.sh more OUT CALL_SECONDS          # the runs go on; collected at the end of the call
 #   bash tools/gpu_fig7.sh eval OUT CALL_SECONDS          # zero-shot goal following of EVAL_SKILLS; collect
+#   bash tools/gpu_fig7.sh stop OUT CALL_SECONDS [NAME...] # SIGINT to the named runs (skill or downstream; all
+#       without names): each saves interrupted.pt as its latest.pt; wait for them; collect. To free the GPU for the
+#       others, or to bring back the checkpoints of runs that cannot finish before the machine goes
 #   bash tools/gpu_fig7.sh restore-cache WARP_CACHE_TGZ   # before the first run on a fresh machine: the Warp kernel
 #       cache an earlier call brought back (warp_cache.tgz), so that mujoco-warp is not compiled again (242 s on
 #       the H100 of 2026-12-16). Carry it in a call of its own (with the bundle's half it exceeds one transfer)
 #
-# CALL_SECONDS is cut to FIG7_CALL_LIMIT (600, the device's limit on one call) minus 15 s, which the collection needs.
+# CALL_SECONDS is cut to FIG7_CALL_LIMIT (600, the device's limit on one call) minus 15 s. The runs are left
+# FIG7_COLLECT_SECONDS (default 90) before CALL_SECONDS for the collection: with seven runs sharing the machine
+# (2026-12-24, H200) it took more than the 55 s it had then, the call ran out and nothing came back.
+# The machine goes back after 30 s without a call: a call that ran out, or any pause between calls, loses every run.
 # EVAL_OVERRIDES adds Hydra overrides to the eval phase (e.g. "eval.goal.learned.batch_size=8192" for 4,096 worlds).
 # SKILL_OVERRIDES adds Hydra overrides to every skill run (e.g. "algo.discriminator.input_scale=1.0", the paper's metric, not the default since 2026-12-19).
 # SKILL_PLAN names a file of skill runs, one per line `NAME EXPERIMENT [OVERRIDES...]` (e.g. `sasd_t150 sasd_eps005
@@ -44,7 +50,7 @@ if [ "${1:-}" = restore-cache ]; then
   mkdir -p ~/.cache && tar xzf "${2:?WARP_CACHE_TGZ}" -C ~/.cache && du -sm ~/.cache/warp && exit 0
   exit 1
 fi
-phase=${1:?skills|hrl|more|eval|restore-cache}; out=${2:?OUT}; call_seconds=${3:?CALL_SECONDS}
+phase=${1:?skills|hrl|more|eval|stop|restore-cache}; out=${2:?OUT}; call_seconds=${3:?CALL_SECONDS}
 here="$(cd "$(dirname "$0")/.." && pwd)"
 work=${FIG7_WORK:-/tmp/fig7}; skills=$work/skills; runs=$work/runs
 t0=$(date +%s)
@@ -61,6 +67,10 @@ if [ "$call_seconds" -gt $(( call_limit - 15 )) ]; then
   call_seconds=$(( call_limit - 15 ))
 fi
 deadline=$(( t0 + call_seconds ))
+collect_margin=${FIG7_COLLECT_SECONDS:-90}
+if ! [[ "$collect_margin" =~ ^[0-9]+$ ]]; then
+  echo "[gpu_fig7] FIG7_COLLECT_SECONDS must be a whole number of seconds, got '$collect_margin'" >&2; exit 2
+fi
 export PYTHONUNBUFFERED=1
 num_worlds=${NUM_WORLDS:-4096}; device=${DEVICE:-cuda}  # DEVICE=cpu NUM_WORLDS=16: a dry run here
 tag=gpu_fig7
@@ -78,6 +88,7 @@ slim_skills() {  # the latest checkpoint of each skill run of this machine, with
   for ck in "$skills"/*/checkpoints/latest.pt; do
     [ -f "$ck" ] || continue
     name=${ck#"$skills"/}; name=${name%%/*}
+    [ "$skills/$name.pt" -nt "$ck" ] && continue  # slimmed since its last save
     python3 "$here/tools/slim_checkpoint.py" "$ck" "$skills/$name.pt" --keep skills 2>> "$out/session.log"
   done
 }
@@ -109,10 +120,11 @@ send_skills() {  # skills.tgz: the slim checkpoints with their safety critics wh
   local mib=$(( 1024 * 1024 )) ck name policies=$work/skills_policy
   tar czf "$out/skills.tgz" -C "$skills" --exclude=checkpoints --exclude='*.pid' . 2>/dev/null
   [ "$(stat -c %s "$out/skills.tgz" 2>/dev/null || echo 0)" -le $(( 15 * mib )) ] && return 0
-  rm -rf "$policies" && mkdir -p "$policies"
+  mkdir -p "$policies"
   for ck in "$skills"/*.pt; do
     [ -f "$ck" ] || continue
     name=$(basename "$ck")
+    [ "$policies/$name" -nt "$ck" ] && continue
     python3 "$here/tools/slim_checkpoint.py" "$ck" "$policies/$name" --keep policy 2>> "$out/session.log" > /dev/null
   done
   # beside the policy copies, the runs' other files as before (logs, events, configs)
@@ -125,6 +137,7 @@ send_skills() {  # skills.tgz: the slim checkpoints with their safety critics wh
 }
 
 collect() {
+  local started; started=$(date +%s)
   slim_skills
   send_skills
   tar czf "$out/runs.tgz" -C "$runs" --exclude=checkpoints --exclude='*.pid' . 2>/dev/null
@@ -137,6 +150,7 @@ collect() {
   for f in "$skills"/*.log "$runs"/*.log; do
     [ -f "$f" ] && log "$(basename "$f" .log): $(grep -E '^\[(train|hrl)\] (iteration|done)' "$f" | tail -n 1 | cut -c 1-220)"
   done
+  log "collected in $(( $(date +%s) - started )) s"
 }
 
 skills_for() {  # the slim checkpoint of a repertoire: this machine's, else SKILLS_<NAME> (SKILLS_SASD, SKILLS_SD, ...)
@@ -200,7 +214,7 @@ start_runs() {  # start_runs PLAN [RESUME_DIR]: every unfinished run of PLAN, de
 case "$phase" in
   skills)
     start_skills "${4:?SKILL_ITERATIONS}" "${5:-4096}" "${6:-0}" "${7:-}"
-    wait_for 40 $(skill_pids)
+    wait_for "$collect_margin" $(skill_pids)
     collect ;;
   hrl)
     plan=${4:?PLAN}; resume_dir=${5:-}
@@ -210,18 +224,34 @@ case "$phase" in
     fi
     slim_skills
     start_runs "$plan" "$resume_dir"  # a run on a repertoire still training here waits for a later hrl call
-    wait_for 40 $(skill_pids) $(run_pids)
+    wait_for "$collect_margin" $(skill_pids) $(run_pids)
     collect ;;
   more)
-    wait_for 40 $(skill_pids) $(run_pids)
+    wait_for "$collect_margin" $(skill_pids) $(run_pids)
     collect ;;
   eval)
     cks=""; for name in ${EVAL_SKILLS:-sasd sd}; do cks="$cks${cks:+,}$(skills_for "$name")"; done
-    timeout $(( $(left) - 40 )) python3 -m safe_skills eval "checkpoints=[$cks]" device="$device" \
+    timeout $(( $(left) - collect_margin )) python3 -m safe_skills eval "checkpoints=[$cks]" device="$device" \
       "eval.steps_per_skill=[25]" eval.render.enabled=false "eval.goal.replan_every=[1,5,25]" \
       hydra.run.dir="$work/logs/eval" ${EVAL_OVERRIDES:-} > "$work/logs/eval.log" 2>&1
     log "eval exit $?: $(grep 'goal following' "$work/logs/eval.log" | tr '\n' ';' | cut -c 1-600)"
     collect ;;
-  *) echo "unknown phase $phase (skills, hrl, more or eval)" >&2; exit 2 ;;
+  stop)
+    shift 3; names=("$@"); targets=()
+    if [ ${#names[@]} -eq 0 ]; then mapfile -t targets < <(skill_pids; run_pids)
+    else
+      for name in "${names[@]}"; do
+        if [ -f "$skills/$name.pid" ]; then targets+=("$skills/$name.pid")
+        elif [ -f "$runs/$name.pid" ]; then targets+=("$runs/$name.pid")
+        else log "stop: no run $name on this machine (skill runs: $(cd "$skills" && ls *.pid 2>/dev/null | tr '\n' ' ')" \
+                 "downstream: $(cd "$runs" && ls *.pid 2>/dev/null | tr '\n' ' '))"; fi
+      done
+    fi
+    # to timeout alone (detach's pid file): it passes one SIGINT on; two would stop the run at once, unsaved
+    for f in "${targets[@]}"; do running "$f" && kill -INT "$(cat "$f")" 2>/dev/null && log "SIGINT to $(basename "$f" .pid)"; done
+    wait_for "$collect_margin" "${targets[@]}"
+    running "${targets[@]}" && log "stop: some runs had not saved by the collection"
+    collect ;;
+  *) echo "unknown phase $phase (skills, hrl, more, eval, stop or restore-cache)" >&2; exit 2 ;;
 esac
 log "done"
