@@ -152,6 +152,12 @@ def test_skill_stress_names_a_missing_checkpoint(tmp_path):
     assert done.returncode != 0 and "missing.pt" in done.stderr and "Traceback" not in done.stderr, done.stderr
 
 
+def test_skill_reach_names_a_run_directory_or_missing_checkpoint_in_one_line(tmp_path):
+    for target in (tmp_path, tmp_path / "missing.pt"):
+        done = run_tool("skill_reach.py", str(target), cwd=tmp_path)
+        assert done.returncode != 0 and "Traceback" not in done.stderr and "skill_reach:" in done.stderr, done.stderr
+
+
 def test_skill_reach_blended_prior_switches_every_k_and_blends_the_first_steps():
     tool = load_tool("skill_reach")
     choose = tool.blended_prior(4, 2, 3, "cpu", seed=0)

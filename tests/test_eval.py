@@ -8,7 +8,7 @@ import math
 import torch
 
 from safe_skills.evaluation import metrics
-from safe_skills.rotations import rotation_angle, yaw_rotation
+from safe_skills.rotations import rotation_angle, tilt_of, yaw_rotation
 from cli_runner import run_cli
 
 
@@ -33,6 +33,11 @@ def test_rotation_angle_and_per_skill_motion():
     flip = torch.diag(torch.tensor([1.0, -1.0, -1.0]))  # a box turned upside down
     assert math.isclose(float(rotation_angle(eye, flip)), math.pi, rel_tol=1e-5)
     assert math.isclose(float(rotation_angle(eye, yaw_rotation(torch.tensor(0.3)))), 0.3, rel_tol=1e-5)
+    # tilt: a turn on the table keeps the box upright, a roll about x by 0.7 rad tilts it by 0.7, a flip by pi
+    c, s = math.cos(0.7), math.sin(0.7)
+    roll = torch.tensor([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    tilts = tilt_of(torch.stack([eye, yaw_rotation(torch.tensor(2.0)), roll, yaw_rotation(torch.tensor(1.0)) @ roll, flip]))
+    assert torch.allclose(tilts, torch.tensor([0.0, 0.0, 0.7, 0.7, math.pi]), atol=1e-3)
     # 2 skills of 5 steps: the box moves 0.1 m per skill along y and turns 0.2 rad per skill
     t = torch.arange(11, dtype=torch.float32)
     pos = torch.stack([torch.zeros(11), 0.02 * t, torch.zeros(11)], -1).unsqueeze(1)

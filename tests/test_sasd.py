@@ -53,6 +53,56 @@ def test_input_scale_sets_the_metric_phi_is_lipschitz_in():
         from_mapping(SASDSettings, {"discriminator": {"input_scale": [1.0, 0.0]}}, "algo")
 
 
+def test_heading_input_turns_with_the_box_on_the_table_and_not_when_it_tips():
+    """heading_scale appends (cos yaw, sin yaw) x scale to phi's scaled input: a turn on the table moves it, a roll
+    about the box's x axis (the box tipped onto its side) does not, though it moves the rotation entries as far."""
+    import math
+
+    from safe_skills.rotations import yaw_rotation
+
+    disc = SkillDiscriminator(12, 3, hidden_dims=[], input_scale=[10.0] * 3 + [1.0] * 9, heading_scale=3.0)
+    assert disc.phi[0].in_features == 14 and float(disc.state_dict()["heading_scale"]) == 3.0
+    disc.phi = torch.nn.Identity()  # expose the encoder's input
+    c, s = math.cos(1.2), math.sin(1.2)
+    roll = torch.tensor([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    turned = yaw_rotation(torch.tensor(0.8))
+    poses = [torch.cat([torch.tensor([0.4, 0.1, 0.8]), r.flatten()]) for r in (torch.eye(3), turned, turned @ roll)]
+    inputs = disc(torch.stack(poses))
+    assert torch.allclose(inputs[:, :3], torch.tensor([4.0, 1.0, 8.0]).expand(3, 3))
+    assert torch.allclose(inputs[0, 12:], torch.tensor([3.0, 0.0]), atol=1e-6)
+    expected = 3.0 * torch.tensor([math.cos(0.8), math.sin(0.8)])
+    assert torch.allclose(inputs[1, 12:], expected, atol=1e-6) and torch.allclose(inputs[2, 12:], expected, atol=1e-6)
+    assert (inputs[2, 3:12] - inputs[1, 3:12]).norm() > 1.0  # the tip moves the rotation entries
+    assert "heading_scale" not in SkillDiscriminator(12, 3).state_dict()  # off: checkpoints as before
+    with pytest.raises(ValueError, match="heading_scale"):
+        SkillDiscriminator(2, 2, heading_scale=1.0)  # the point mass has no heading
+    with pytest.raises(ConfigError, match="algo.discriminator.heading_scale"):
+        from_mapping(SASDSettings, {"discriminator": {"heading_scale": -1.0}}, "algo")
+
+
+def test_frozen_skills_rebuild_phi_with_its_heading(tmp_path):
+    """A checkpoint trained with the heading (here the runner of 2 worlds, untrained) comes back with the same phi:
+    FrozenSkills builds the wider encoder from the saved heading_scale."""
+    from hydra import compose, initialize_config_dir
+
+    from safe_skills.commands.train import build_runner
+    from safe_skills.paths import config_dir
+    from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
+
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=["+experiment=sasd_eps005", "env.num_envs=2", "device=cpu",
+                                          "algo.discriminator.heading_scale=2.5"])
+    runner = build_runner(cfg, tmp_path / "run")
+    trained = runner.alg.discovery.discriminator
+    path = runner.save_named("skills.pt")
+    frozen = FrozenSkills(read_skill_checkpoint(path), "cpu")
+    poses = torch.cat([torch.rand(5, 3), torch.linalg.qr(torch.randn(5, 3, 3))[0].flatten(1)], dim=-1)
+    trained.eval()
+    with torch.no_grad():
+        assert torch.allclose(frozen.discriminator(poses), trained(poses), atol=1e-5)
+    assert float(frozen.discriminator.heading_scale) == 2.5
+
+
 @pytest.mark.parametrize("env, expected", [("ambidex_box", [10.0] * 3 + [1.0] * 9), ("pointmass", [1.0, 1.0])])
 def test_default_input_scale_of_each_scene(tmp_path, env, expected):
     """The metric phi learns in, as the train command builds it: on AMBIDEX 10 cm of box travel weighs as 1 (the

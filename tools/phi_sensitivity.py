@@ -78,7 +78,10 @@ def main() -> None:
         skills = FrozenSkills(ckpt, "cpu")
         result = sensitivity(skills.discriminator, args.x, args.y, height)
         scale = skills.discriminator.input_scale.tolist()
-        print(f"{path}  (input scale: position {scale[0]:g}, rotation {scale[3]:g})")
+        heading = skills.discriminator.heading_scale
+        rotation = "/".join(sorted({f"{v:g}" for v in scale[3:]}, key=float))
+        print(f"{path}  (input scale: position {scale[0]:g}, rotation {rotation}"
+              + (f", heading {float(heading):g})" if heading is not None else ")"))
         print("  gain        " + "  ".join(f"{name} {g:.3f}" for name, g in zip(COORDINATES, result["gains"])))
         print("  singular values " + " / ".join(f"{v:.4f}" for v in result["singular_values"]))
 

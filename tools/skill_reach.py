@@ -11,7 +11,8 @@ final yaw change of the box (mean magnitude, share positive, quantiles), the unw
 yaw goals around the circle that some world's end lies within 0.35 rad of (the orientation task's tolerance), and
 the safety rate over the horizon, when the failing worlds first failed (by T_train, by 2 T_train, later) and on
 which constraints; then when the turning happens (the median and 95th percentile of the yaw change
-after 25, 50, 100 steps and at the end) and how many worlds end with a joint beyond ``--near-limit`` of its
+after 25, 50, 100 steps and at the end), how far the box tips from upright (its yaw means a turn on the table only
+while it stands), and how many worlds end with a joint beyond ``--near-limit`` of its
 half-range from the middle (``q_norm``; the safety bound is 0.95), with the joints most often so. For the position
 task it prints the box's final displacement in the table plane (quantiles of x and y, share of worlds that moved it
 toward each of eight compass sectors), the median distance it moves per ``k`` steps, and the share of a grid of goals
@@ -34,7 +35,8 @@ def main() -> None:
     from safe_skills.commands.eval import build_eval_env
     from safe_skills.envs.kernels import JOINTS_START
     from safe_skills.evaluation.rollouts import run_skill_rollouts
-    from safe_skills.rotations import wrap_angle, yaw_of
+    from safe_skills.rotations import tilt_of, wrap_angle, yaw_of
+    from safe_skills.runners.checkpoints import CheckpointError
     from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -56,7 +58,10 @@ def main() -> None:
         raise SystemExit(f"skill_reach: --blend {args.blend}: expected 0 <= M < every --switch-every "
                          f"{args.switch_every}")
     torch.set_num_threads(1)
-    ckpt = read_skill_checkpoint(args.checkpoint)
+    try:
+        ckpt = read_skill_checkpoint(args.checkpoint)
+    except CheckpointError as error:  # missing, a directory, corrupt or not a repertoire: one line
+        raise SystemExit(f"skill_reach: {error}")
     env = build_eval_env(ckpt, OmegaConf.create({"env": {"num_envs": args.worlds}, "seed": 0}), args.device, args.horizon)
     skills = FrozenSkills(ckpt, args.device)
     goals = torch.linspace(-math.pi, math.pi, 73, device=env.device)[:-1]
@@ -80,6 +85,7 @@ def main() -> None:
         times = sorted({t for t in (25, 50, 100) if t < args.horizon} | {args.horizon})
         course = ", ".join(f"{t}: {change[t].median():.2f} / {torch.quantile(change[t], 0.95):.2f}" for t in times)
         print(f"  |yaw change| median / 95 % after steps {course} rad", flush=True)
+        print_tilt(tilt_of(record.box_rotations))
         q_norm = env.get_observations()["policy"][:, JOINTS_START : JOINTS_START + env.num_actions].abs()
         near = q_norm > args.near_limit
         joints = env.describe_state()["joint_names"]
@@ -113,6 +119,14 @@ def blended_prior(every: int, blend: int, dim: int, device: str, seed: int):
         return state["to"]
 
     return choose
+
+
+def print_tilt(tilt: torch.Tensor, tipped: float = 0.3) -> None:
+    """The box's tilt from upright (H + 1, N): once tipped, its yaw is no longer a turn on the table."""
+    worst = tilt.max(0).values
+    print(f"  box tilt from upright: largest in an episode median / 95 % {worst.median():.2f} / "
+          f"{torch.quantile(worst, 0.95):.2f} rad; worlds tipped past {tipped} rad at some step "
+          f"{(worst > tipped).float().mean():.2f}, at the end {(tilt[-1] > tipped).float().mean():.2f}", flush=True)
 
 
 def print_failures(record, names: list[str], t_train: int) -> None:

@@ -25,6 +25,9 @@ discriminator:          # phi on the 12-value box pose, 4 x 256
   # travel weighs as 1 (as about 0.7 rad of yaw); 1.0 is the paper's, where phi hardly sees the box's position
   # (docs/results.md, "input_scale with the present defaults"). env=pointmass sets 1.0
   input_scale: [10, 10, 10, 1, 1, 1, 1, 1, 1, 1, 1, 1]
+  # > 0: phi also sees the box's heading on the table, (cos yaw, sin yaw) x this (AMBIDEX only). Weighing the
+  # rotation entries instead rewards tipping the box as much as turning it (docs/results.md, 2026-12-24). 0: off
+  heading_scale: 0.0
   learning_rate: 0.0001
   num_epochs: 2
   num_mini_batches: 4

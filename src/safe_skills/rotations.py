@@ -1,4 +1,4 @@
-"""Rotation matrices in torch: the geodesic angle between two, and yaw about +z (shapes (..., 3, 3))."""
+"""Rotation matrices in torch: the geodesic angle between two, yaw about +z and tilt from upright (shapes (..., 3, 3))."""
 
 from __future__ import annotations
 
@@ -15,6 +15,11 @@ def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
 def yaw_of(rotation: torch.Tensor) -> torch.Tensor:
     """Yaw about +z (rad) of rotation matrices (..., 3, 3)."""
     return torch.atan2(rotation[..., 1, 0], rotation[..., 0, 0])
+
+
+def tilt_of(rotation: torch.Tensor) -> torch.Tensor:
+    """Angle (rad, in [0, pi]) between the body's +z axis and the world's +z: 0 upright, pi/2 on its side."""
+    return torch.arccos(rotation[..., 2, 2].clamp(-1.0, 1.0))
 
 
 def rotation_angle(r_a: torch.Tensor, r_b: torch.Tensor) -> torch.Tensor:

@@ -34,6 +34,10 @@ class DiscriminatorSettings:
     matrix): the metric in which LSD measures how far a skill travels. The default is AMBIDEX's (10 cm of box travel
     as 1; docs/results.md); 1 is the paper's, in which 10 cm of box position weighs as little as 0.07 rad of yaw,
     and what ``conf/env/pointmass.yaml`` sets for the point's two coordinates."""
+    heading_scale: float = 0.0
+    """> 0: phi also sees the box's heading in the table plane, (cos yaw, sin yaw) times this (AMBIDEX only), so that a
+    turn on the table is worth discovering without weighing the whole rotation matrix, which rewards tipping the box
+    over as much (docs/results.md, 2026-12-24). 0: off (the paper's input)."""
     learning_rate: float = 1e-4
     num_epochs: int = 2
     """Passes over each rollout per update."""
@@ -47,6 +51,8 @@ class DiscriminatorSettings:
         scale = self.input_scale if isinstance(self.input_scale, list) else [self.input_scale]
         require(len(scale) > 0 and all(math.isfinite(v) and v > 0 for v in scale), "algo.discriminator.input_scale",
                 self.input_scale, "a number > 0 or a list of them, one per discovery input")
+        require(math.isfinite(self.heading_scale) and self.heading_scale >= 0, "algo.discriminator.heading_scale",
+                self.heading_scale, "a number >= 0 (0: off)")
         _check_optimisation("algo.discriminator", self.learning_rate, self.num_epochs, self.num_mini_batches)
 
 

@@ -12,7 +12,7 @@ import torch
 from safe_skills.algorithms.distributed import Ranks, mini_batches
 from safe_skills.algorithms.settings import DiscriminatorSettings
 from safe_skills.config_utils import ConfigError
-from safe_skills.models.discriminator import build_discriminator
+from safe_skills.models.discriminator import BOX_POSE_DIM, build_discriminator
 
 
 class SkillDiscovery:
@@ -27,8 +27,12 @@ class SkillDiscovery:
         if isinstance(scale, list) and len(scale) not in (1, input_dim):
             raise ConfigError(f"algo.discriminator.input_scale={scale} is not allowed: expected one number or "
                               f"{input_dim}, one per value of the discovery input")
+        if settings.heading_scale > 0 and input_dim != BOX_POSE_DIM:
+            raise ConfigError(f"algo.discriminator.heading_scale={settings.heading_scale} is not allowed here: the "
+                              f"heading is the AMBIDEX box's ({BOX_POSE_DIM} discovery inputs; this env has "
+                              f"{input_dim}); use 0")
         self.discriminator = build_discriminator(settings.objective, input_dim, skill_dim, settings.hidden_dims,
-                                                 scale).to(device)
+                                                 scale, settings.heading_scale).to(device)
         self.optimizer = torch.optim.Adam(self.discriminator.parameters(), lr=settings.learning_rate)
 
     def update(self, state: torch.Tensor, next_state: torch.Tensor, skill: torch.Tensor) -> float:

@@ -11,6 +11,10 @@ import torch
 from torch import nn
 from torch.nn.utils.parametrizations import spectral_norm
 
+BOX_POSE_DIM = 12
+"""The AMBIDEX discovery input: the box's x, y, z, then its rotation matrix row by row (R[i, k] at 3 + 3 i + k)."""
+ROTATION_START = 3
+
 
 def mlp(in_dim: int, hidden: list[int], out_dim: int, activation: type[nn.Module] = nn.ReLU) -> list[nn.Module]:
     """Layers of a plain MLP (Linear, activation, ..., Linear)."""
@@ -27,11 +31,15 @@ class SkillDiscriminator(nn.Module):
 
     ``input_scale`` (one value, or one per input) multiplies the input before the encoder: it sets the metric in
     which a 1-Lipschitz phi measures travel, e.g. how many radians of the box's rotation a metre of its
-    position is worth. It is a buffer, saved with the weights.
+    position is worth. ``heading_scale`` > 0 (the AMBIDEX box pose only: position, then its rotation matrix row by
+    row) appends the box's heading in the table plane, (cos yaw, sin yaw) from its rotation's first column, times
+    ``heading_scale``: a turn on the table then moves phi's input without tipping the box doing so (a tip moves the
+    rotation matrix as far as a turn does, the heading hardly). Both are buffers, saved with the weights (the
+    heading's only when on).
     """
 
     def __init__(self, input_dim: int, skill_dim: int, hidden_dims: list[int] | tuple[int, ...] = (256,) * 4,
-                 input_scale: float | list[float] | tuple[float, ...] = 1.0) -> None:
+                 input_scale: float | list[float] | tuple[float, ...] = 1.0, heading_scale: float = 0.0) -> None:
         super().__init__()
         self.input_dim, self.skill_dim = input_dim, skill_dim
         scale = torch.as_tensor(input_scale, dtype=torch.float32).flatten()
@@ -40,15 +48,26 @@ class SkillDiscriminator(nn.Module):
         if scale.numel() != input_dim:
             raise ValueError(f"input_scale has {scale.numel()} values; the discriminator's input has {input_dim}")
         self.register_buffer("input_scale", scale.clone())
-        self.phi = nn.Sequential(*self.encoder_layers(mlp(input_dim, list(hidden_dims), skill_dim)))
+        if heading_scale < 0 or (heading_scale > 0 and input_dim != BOX_POSE_DIM):
+            raise ValueError(f"heading_scale {heading_scale}: expected 0, or > 0 on the box pose ({BOX_POSE_DIM} "
+                             f"inputs; this input has {input_dim})")
+        # a buffer only when on, so that checkpoints without a heading load as before (None is not saved)
+        self.register_buffer("heading_scale", torch.tensor(float(heading_scale)) if heading_scale > 0 else None)
+        encoder_in = input_dim + (2 if heading_scale > 0 else 0)
+        self.phi = nn.Sequential(*self.encoder_layers(mlp(encoder_in, list(hidden_dims), skill_dim)))
 
     def encoder_layers(self, layers: list[nn.Module]) -> list[nn.Module]:
         """The encoder's layers as the objective wants them (unchanged here)."""
         return layers
 
     def forward(self, state: torch.Tensor) -> torch.Tensor:
-        """phi(s) of the scaled input."""
-        return self.phi(state * self.input_scale)
+        """phi(s) of the scaled input (and the scaled heading, when ``heading_scale`` > 0)."""
+        scaled = state * self.input_scale
+        if self.heading_scale is not None:  # the heading: the first column's (R00, R10), normalised
+            first_column = state[..., [ROTATION_START, ROTATION_START + 3]]
+            heading = first_column / first_column.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+            scaled = torch.cat([scaled, heading * self.heading_scale], dim=-1)
+        return self.phi(scaled)
 
     def reward(self, state: torch.Tensor, next_state: torch.Tensor, skill: torch.Tensor) -> torch.Tensor:
         """r(s, s', z) = log q(z|s, s') + const = (phi(s') - phi(s))^T z (Eq. 8 with the LSD discriminator), (...,)."""
@@ -73,8 +92,9 @@ class METRADiscriminator(SkillDiscriminator):
     multiplier (its log is ``log_dual``), which maximises objective + dual * min(slack, 1 - ||dphi||^2)."""
 
     def __init__(self, input_dim: int, skill_dim: int, hidden_dims: list[int] | tuple[int, ...] = (256,) * 4,
-                 input_scale: float | list[float] | tuple[float, ...] = 1.0, slack: float = 1e-3) -> None:
-        super().__init__(input_dim, skill_dim, hidden_dims, input_scale)
+                 input_scale: float | list[float] | tuple[float, ...] = 1.0, heading_scale: float = 0.0,
+                 slack: float = 1e-3) -> None:
+        super().__init__(input_dim, skill_dim, hidden_dims, input_scale, heading_scale)
         self.slack = slack
         self.log_dual = nn.Parameter(torch.zeros(()))
 
@@ -93,9 +113,11 @@ OBJECTIVES: dict[str, type[SkillDiscriminator]] = {"lsd": LSDDiscriminator, "met
 
 
 def build_discriminator(objective: str, input_dim: int, skill_dim: int, hidden_dims: list[int] | tuple[int, ...],
-                        input_scale: float | list[float] | tuple[float, ...] = 1.0) -> SkillDiscriminator:
+                        input_scale: float | list[float] | tuple[float, ...] = 1.0,
+                        heading_scale: float = 0.0) -> SkillDiscriminator:
     """The discriminator of ``objective`` (a key of :data:`OBJECTIVES`), for training and for frozen skills alike
-    (a frozen one gets its ``input_scale`` from the checkpoint's weights)."""
+    (a frozen one gets its ``input_scale`` from the checkpoint's weights, and must be built with its
+    ``heading_scale``, which sets the encoder's input width)."""
     if objective not in OBJECTIVES:
         raise ValueError(f"unknown skill-discovery objective {objective!r}; known: {', '.join(OBJECTIVES)}")
-    return OBJECTIVES[objective](input_dim, skill_dim, hidden_dims, input_scale)
+    return OBJECTIVES[objective](input_dim, skill_dim, hidden_dims, input_scale, heading_scale)

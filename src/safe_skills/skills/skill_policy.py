@@ -97,7 +97,8 @@ class FrozenSkills(nn.Module):
         if set_progress is not None:  # sampled actions with the noise of the last trained iteration (noise_schedule)
             set_progress(max(int(ckpt.payload.get("iter", 0)) - 1, 0))
         self.discriminator = build_discriminator(  # the factory SASD's skill-discovery add-on builds with
-            fp["discriminator_objective"], int(fp["discovery_dim"]), self.skill_dim, fp["discriminator_hidden_dims"]
+            fp["discriminator_objective"], int(fp["discovery_dim"]), self.skill_dim, fp["discriminator_hidden_dims"],
+            heading_scale=float(ckpt.payload["discriminator_state_dict"].get("heading_scale", 0.0)),
         )
         self.discriminator.load_state_dict(ckpt.payload["discriminator_state_dict"])
         self.to(device)
