@@ -17,6 +17,10 @@ detach() {  # detach SECONDS LOG PIDFILE command...: outlives the call; one SIGI
   echo $! > "$pidf"  # timeout's pid: signal it alone (it passes one signal on; the group would get two)
 }
 
+interrupt() {  # interrupt PIDFILES...: one SIGINT to each running run's timeout (detach's pid file), which passes it on
+  # and the run saves interrupted.pt; signalling the group would send two, and the second stops it unsaved
+  local f; for f in "$@"; do running "$f" && kill -INT "$(cat "$f")" 2>/dev/null && log "SIGINT to $(basename "$f" .pid)"; done
+}
 warm() {  # warm LOGFILE: compile mujoco-warp's kernels once per machine, before several processes would each compile them
   [ -f "$work/warmed" ] && return 0
   log "warming Warp's kernel cache (one 2-step rollout)"

@@ -247,8 +247,7 @@ case "$phase" in
                  "downstream: $(cd "$runs" && ls *.pid 2>/dev/null | tr '\n' ' '))"; fi
       done
     fi
-    # to timeout alone (detach's pid file): it passes one SIGINT on; two would stop the run at once, unsaved
-    for f in "${targets[@]}"; do running "$f" && kill -INT "$(cat "$f")" 2>/dev/null && log "SIGINT to $(basename "$f" .pid)"; done
+    interrupt "${targets[@]}"
     wait_for "$collect_margin" "${targets[@]}"
     running "${targets[@]}" && log "stop: some runs had not saved by the collection"
     collect ;;

@@ -104,8 +104,7 @@ case "$phase" in
     wait_for 45 $(pids)
     collect ;;
   stop)
-    # to timeout alone (detach's pid file): it passes one SIGINT on; two would stop the run at once, unsaved
-    for f in $(pids); do running "$f" && kill -INT "$(cat "$f")" 2>/dev/null; done
+    interrupt $(pids)
     log "SIGINT sent; waiting for the checkpoints"
     wait_for 20 $(pids)
     collect ;;

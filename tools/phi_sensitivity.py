@@ -55,6 +55,7 @@ def sensitivity(encode: Callable[[torch.Tensor], torch.Tensor], x: float, y: flo
 def main() -> None:
     """Parse the arguments and print one block per checkpoint."""
     from safe_skills.envs.ambidex_box_cfg import EnvCfg
+    from safe_skills.models.discriminator import BOX_POSE_DIM
     from safe_skills.runners.checkpoints import CheckpointError
     from safe_skills.skills.skill_policy import FrozenSkills, read_skill_checkpoint
 
@@ -72,7 +73,7 @@ def main() -> None:
             ckpt = read_skill_checkpoint(path)
         except CheckpointError as error:
             raise SystemExit(f"phi_sensitivity: {error}")
-        if int(ckpt.payload["fingerprint"]["discovery_dim"]) != 12:
+        if int(ckpt.payload["fingerprint"]["discovery_dim"]) != BOX_POSE_DIM:
             raise SystemExit(f"phi_sensitivity: {path} is not an AMBIDEX repertoire (phi reads "
                              f"{ckpt.payload['fingerprint']['discovery_dim']} values, not the 12 of the box pose)")
         skills = FrozenSkills(ckpt, "cpu")

@@ -64,7 +64,7 @@ class SkillDiscriminator(nn.Module):
         """phi(s) of the scaled input (and the scaled heading, when ``heading_scale`` > 0)."""
         scaled = state * self.input_scale
         if self.heading_scale is not None:  # the heading: the first column's (R00, R10), normalised
-            first_column = state[..., [ROTATION_START, ROTATION_START + 3]]
+            first_column = state[..., ROTATION_START : ROTATION_START + 4 : 3]  # a view: no index tensor per call
             heading = first_column / first_column.norm(dim=-1, keepdim=True).clamp_min(1e-6)
             scaled = torch.cat([scaled, heading * self.heading_scale], dim=-1)
         return self.phi(scaled)
