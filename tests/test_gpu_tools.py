@@ -245,3 +245,68 @@ def test_fig7_runs_are_left_the_collect_margin_and_a_bad_margin_is_refused(tmp_p
     bad = subprocess.run(["bash", str(TOOL.parent / "gpu_fig7.sh"), "more", str(out), "20"], capture_output=True,
                          text=True, env=env, timeout=60)
     assert bad.returncode == 2 and "FIG7_COLLECT_SECONDS must be a whole number" in bad.stderr
+
+
+SPLIT_TOOL = Path(__file__).resolve().parents[1] / "tools" / "gpu_bundle_split.sh"
+# The lines of ../shared/gpu/setup.sh that gpu_bundle_split.sh rewrites (the shared file is not in a clone).
+_HALF_SETUP = """#!/usr/bin/env bash
+if [ ! -f /tmp/site/.ready ]; then
+  part2="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+  if [ ! -f /tmp/gpu-stash/bundle.aa ]; then
+    echo "part 1 is not on this machine: first run 'bash .gpu/part1/stash.sh' with carry [\\".gpu/part1\\"]" >&2
+    return 1 2>/dev/null || exit 1
+  fi
+  rm -rf /tmp/site && mkdir -p /tmp/site
+  cat /tmp/gpu-stash/bundle.aa "$part2/bundle.ab" | xz -d | tar x -C /tmp/site && touch /tmp/site/.ready
+  cp "$part2/setup.sh" /tmp/gpu-stash/setup.sh
+fi
+"""
+
+
+@pytest.mark.skipif(shutil.which("xz") is None, reason="needs xz")
+@pytest.mark.parametrize("pieces", [3, 4])
+def test_bundle_split_pieces_rebuild_the_bundle_and_the_setup_reads_them_in_order(tmp_path, pieces):
+    rng = np.random.default_rng(pieces)
+    payload = tmp_path / "payload"
+    payload.mkdir()
+    (payload / "data.bin").write_bytes(rng.integers(0, 256, 200_000, dtype=np.uint8).tobytes())
+    project = tmp_path / "project"
+    (project / ".gpu" / "part1").mkdir(parents=True)
+    (project / ".gpu" / "part2").mkdir()
+    bundle = tmp_path / "site.tar.xz"
+    subprocess.run(f"tar cf - -C {payload} . | xz -0 > {bundle}", shell=True, check=True)
+    whole = bundle.read_bytes()
+    half = (len(whole) + 1) // 2
+    (project / ".gpu" / "part1" / "bundle.aa").write_bytes(whole[:half])
+    (project / ".gpu" / "part2" / "bundle.ab").write_bytes(whole[half:])
+    (project / ".gpu" / "part2" / "setup.sh").write_text(_HALF_SETUP)
+    made = subprocess.run(["bash", str(SPLIT_TOOL), str(pieces)], cwd=project, capture_output=True, text=True)
+    assert made.returncode == 0, made.stderr
+    got = b"".join((project / ".gpu" / f"piece{i}" / f"piece.{i}").read_bytes() for i in range(1, pieces + 1))
+    assert got == whole
+    sizes = [(project / ".gpu" / f"piece{i}" / f"piece.{i}").stat().st_size for i in range(1, pieces + 1)]
+    assert max(sizes) - min(sizes) <= len(whole) // pieces  # even pieces, the last one possibly shorter
+    setup = (project / ".gpu" / f"piece{pieces}" / "setup.sh").read_text()
+    stashed = " ".join(f"/tmp/gpu-stash/piece.{i}" for i in range(1, pieces))
+    assert f'cat {stashed} "$part2/piece.{pieces}"' in setup
+    assert f"/tmp/gpu-stash/piece.{pieces - 1} ]" in setup and "bundle.aa" not in setup
+    for i in range(1, pieces):
+        assert f"piece.{i}" in (project / ".gpu" / f"piece{i}" / "stash.sh").read_text()
+    # The setup, pointed at this test's folders instead of /tmp, unpacks the payload from the pieces.
+    stash, site = tmp_path / "stash", tmp_path / "site"
+    stash.mkdir()
+    for i in range(1, pieces):
+        shutil.copy(project / ".gpu" / f"piece{i}" / f"piece.{i}", stash)
+    local = setup.replace("/tmp/gpu-stash", str(stash)).replace("/tmp/site", str(site))
+    (project / ".gpu" / f"piece{pieces}" / "setup.sh").write_text(local)
+    run = subprocess.run(["bash", "-c", f"source .gpu/piece{pieces}/setup.sh"], cwd=project, capture_output=True,
+                         text=True)
+    assert run.returncode == 0, run.stderr
+    assert (site / "data.bin").read_bytes() == (payload / "data.bin").read_bytes()
+
+
+def test_bundle_split_refuses_a_bad_piece_count_and_a_missing_bundle(tmp_path):
+    bad = subprocess.run(["bash", str(SPLIT_TOOL), "12"], cwd=tmp_path, capture_output=True, text=True)
+    assert bad.returncode == 2 and "PIECES" in bad.stderr
+    missing = subprocess.run(["bash", str(SPLIT_TOOL)], cwd=tmp_path, capture_output=True, text=True)
+    assert missing.returncode == 2 and "pack.sh" in missing.stderr

@@ -1,27 +1,35 @@
 #!/usr/bin/env bash
-# Re-split the GPU bundle of ../shared/gpu/pack.sh (.gpu/part1, .gpu/part2: two ~58 MiB halves) into three
-# ~40 MiB thirds, for when the working tree (tracked files, ~7 MB with docs/img and results/checkpoints) no
-# longer fits beside a half in one 64 MiB transfer. Writes .gpu/third1..3; the device calls are then:
-#   1. bash .gpu/third1/stash.sh          carry [".gpu/third1"], timeout 60
-#   2. bash .gpu/third2/stash.sh          carry [".gpu/third2"], timeout 60
-#   3. source .gpu/third3/setup.sh && <command>    carry [".gpu/third3"]
+# Re-split the GPU bundle of ../shared/gpu/pack.sh (.gpu/part1, .gpu/part2: two ~58 MiB halves) into PIECES equal
+# pieces (default 4, ~29 MiB each), for when the working tree no longer fits beside a half in one 64 MiB transfer:
+# every device call carries the tracked files too, so a piece plus the tree must stay under 64 MiB (with 4 pieces
+# the tree may grow to ~34 MiB, with 3 to ~24 MiB). Writes .gpu/piece1..N; the device calls are then, back to back:
+#   bash .gpu/piece1/stash.sh          carry [".gpu/piece1"], timeout 60     (and so on up to piece N-1)
+#   source .gpu/pieceN/setup.sh && <command>    carry [".gpu/pieceN"]
 # and later calls on the same warm machine: source /tmp/gpu-stash/setup.sh && <command> (as with the halves).
+#   bash tools/gpu_bundle_split.sh [PIECES]
 set -euo pipefail
+n=${1:-4}
+[[ "$n" =~ ^[2-9]$ ]] || { echo "PIECES must be a whole number from 2 to 9, got '$n'" >&2; exit 2; }
 [[ -f .gpu/part1/bundle.aa && -f .gpu/part2/bundle.ab ]] || { echo "no bundle: run bash ../shared/gpu/pack.sh first" >&2; exit 2; }
-rm -rf .gpu/third1 .gpu/third2 .gpu/third3 .gpu/thirds && mkdir -p .gpu/thirds .gpu/third1 .gpu/third2 .gpu/third3
+rm -rf .gpu/piece[1-9] .gpu/third[1-3] .gpu/pieces && mkdir -p .gpu/pieces
 size=$(( $(stat -c %s .gpu/part1/bundle.aa) + $(stat -c %s .gpu/part2/bundle.ab) ))
-cat .gpu/part1/bundle.aa .gpu/part2/bundle.ab | split -b $(( (size + 2) / 3 )) - .gpu/thirds/piece.
-i=0
-for suffix in aa ab ac; do  # split's names for the three pieces, in order
-  i=$((i + 1)); mv .gpu/thirds/piece.$suffix .gpu/third$i/piece.$i
+cat .gpu/part1/bundle.aa .gpu/part2/bundle.ab | split -b $(( (size + n - 1) / n )) - .gpu/pieces/piece.
+mapfile -t made < <(ls .gpu/pieces/piece.* | sort)  # split's names (aa, ab, ...) sort in the order of the data
+[ "${#made[@]}" -eq "$n" ] || { echo "split made ${#made[@]} pieces, not $n" >&2; exit 1; }
+cats=""
+for i in $(seq 1 "$n"); do
+  mkdir -p .gpu/piece$i && mv "${made[$((i - 1))]}" .gpu/piece$i/piece.$i
+  if [ "$i" -lt "$n" ]; then
+    printf '#!/usr/bin/env bash\nset -e\nmkdir -p /tmp/gpu-stash && cp "$(dirname "$0")"/piece.%s /tmp/gpu-stash/ && echo "piece %s of %s stashed"\n' \
+      "$i" "$i" "$n" > .gpu/piece$i/stash.sh
+    cats="$cats /tmp/gpu-stash/piece.$i"
+  fi
 done
-rmdir .gpu/thirds
-for i in 1 2; do
-  printf '#!/usr/bin/env bash\nset -e\nmkdir -p /tmp/gpu-stash && cp "$(dirname "$0")"/piece.%s /tmp/gpu-stash/ && echo "third %s stashed"\n' "$i" "$i" > .gpu/third$i/stash.sh
-done
-sed -e 's#cat /tmp/gpu-stash/bundle.aa "$part2/bundle.ab"#cat /tmp/gpu-stash/piece.1 /tmp/gpu-stash/piece.2 "$part2/piece.3"#' \
-    -e 's#/tmp/gpu-stash/bundle.aa#/tmp/gpu-stash/piece.2#' \
-    -e 's#bash .gpu/part1/stash.sh.*carry \[\\".gpu/part1\\"\]#bash .gpu/third1/stash.sh then .gpu/third2/stash.sh, each with its carry#' \
-    .gpu/part2/setup.sh > .gpu/third3/setup.sh
-grep -q piece.3 .gpu/third3/setup.sh || { echo "setup.sh did not take the thirds: its format changed" >&2; exit 1; }
-du -sh .gpu/third1 .gpu/third2 .gpu/third3
+rmdir .gpu/pieces
+last=$((n - 1))
+sed -e "s#cat /tmp/gpu-stash/bundle.aa \"\$part2/bundle.ab\"#cat$cats \"\$part2/piece.$n\"#" \
+    -e "s#/tmp/gpu-stash/bundle.aa#/tmp/gpu-stash/piece.$last#" \
+    -e "s#bash .gpu/part1/stash.sh.*carry \[\\\\\".gpu/part1\\\\\"\]#bash .gpu/piece1/stash.sh up to .gpu/piece$last/stash.sh, each with its carry#" \
+    .gpu/part2/setup.sh > .gpu/piece$n/setup.sh
+grep -q "piece.$n" .gpu/piece$n/setup.sh || { echo "setup.sh did not take the pieces: its format changed" >&2; exit 1; }
+du -sh .gpu/piece*

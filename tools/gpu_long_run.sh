@@ -19,11 +19,11 @@
 # for warp_cache.tgz, Warp's kernel cache, sent once per machine if under 15 MB; three runs at most).
 #
 # To go on in a later session, commit the parts under results/checkpoints/long/ (15 MB each). Every call carries
-# the tracked files, and 28 MB of parts beside a 39 MB bundle third (tools/gpu_bundle_split.sh) is over a call's
-# 64 MiB, so on the new machine: move results/checkpoints/long out of the tree, call `bash .gpu/third1/stash.sh`
-# and `bash .gpu/third2/stash.sh` (each carrying its folder), move it back, call `mkdir -p /tmp/long_resume && cp
+# the tracked files, and 28 MB of parts beside a 29 MB bundle piece (tools/gpu_bundle_split.sh) and the rest of the
+# tree is over a call's 64 MiB, so on the new machine: move results/checkpoints/long out of the tree, call `bash
+# .gpu/piece1/stash.sh` up to piece3 (each carrying its folder), move it back, call `mkdir -p /tmp/long_resume && cp
 # results/checkpoints/long/* /tmp/long_resume/` (carries nothing else), move it out again, then `source
-# .gpu/third3/setup.sh && bash tools/gpu_long_run.sh start OUT 560 NAME ... /tmp/long_resume` (carry .gpu/third3),
+# .gpu/piece4/setup.sh && bash tools/gpu_long_run.sh start OUT 560 NAME ... /tmp/long_resume` (carry .gpu/piece4),
 # each call straight after the last. DEVICE=cpu runs the same on the CPU (a dry run).
 set -uo pipefail
 phase=${1:?start|more|stop|join}
