@@ -288,3 +288,47 @@ def test_a_step_replayed_from_a_captured_graph_is_the_step_launched_directly():
             resets += int(done_g.sum())
     assert graphed.uses_graph and graphed._graph is not None and graphed.graph_error is None
     assert resets == 16
+
+
+def test_the_visual_only_shapes_are_left_out_by_default_and_the_physics_is_the_same_without_them(tmp_path):
+    """sim.visual_shapes=false (the default) builds each world without the URDF's <visual> shapes: fewer shapes, the
+    same colliding ones, the same MuJoCo model and the same trajectory under the same actions; a URDF that names a
+    mesh file is given to Newton by its path, visuals and all."""
+    from safe_skills.envs.ambidex_box_cfg import EnvCfg, SimCfg
+    from safe_skills.envs.ambidex_box_env import AmbidexBoxEnv
+    from safe_skills.envs.safety import SafetyCfg
+    from safe_skills.envs.scene import build_world, urdf_source
+    from safe_skills.robots.ambidex import load_robot_spec
+
+    from conftest import NOISE_FREE_RESET
+
+    spec = load_robot_spec()
+    lean, full = (build_world(EnvCfg(), SimCfg(visual_shapes=keep), spec) for keep in (False, True))
+    assert lean.shape_count < full.shape_count and lean.body_count == full.body_count
+    collide = 2  # newton.ShapeFlags.COLLIDE_SHAPES
+
+    def colliders(builder):
+        return [(builder.shape_body[s], int(builder.shape_type[s]), tuple(np.round(builder.shape_scale[s], 9)))
+                for s in range(builder.shape_count) if int(builder.shape_flags[s]) & collide]
+
+    assert colliders(lean) == colliders(full)
+    assert all(int(f) & collide for f in lean.shape_flags)  # no visual-only shape is left
+    trajectories, geoms = [], []
+    for keep in (False, True):
+        env = AmbidexBoxEnv(EnvCfg(num_envs=2, reset=NOISE_FREE_RESET, decimation=2), SimCfg(visual_shapes=keep),
+                            SafetyCfg(), device="cpu", seed=0)
+        geoms.append(env.solver.mj_model.ngeom)
+        generator = torch.Generator().manual_seed(1)
+        with torch.inference_mode():
+            for _ in range(6):
+                env.step(torch.rand(2, 14, generator=generator) * 0.6 - 0.3)
+        trajectories.append(env._views["joint_q"].numpy().copy())
+    assert geoms[0] == geoms[1]
+    assert np.array_equal(trajectories[0], trajectories[1])
+    # a URDF with a mesh file keeps its path (the mesh is found relative to it)
+    meshed = tmp_path / "meshed.urdf"
+    meshed.write_text('<robot name="r"><link name="a"><visual><geometry><box size="1 1 1"/></geometry></visual>'
+                      '<collision><geometry><mesh filename="a.stl"/></geometry></collision></link></robot>')
+    assert urdf_source(meshed, visual_shapes=False) == str(meshed)
+    assert "<visual" not in urdf_source(spec.urdf_path, visual_shapes=False)
+    assert urdf_source(spec.urdf_path, visual_shapes=True) == str(spec.urdf_path)

@@ -12,3 +12,4 @@ joint_damping: 0.2      # N m s / rad
 motor_speed_limit: true   # torque falls to zero at the joint top speed (DC motor line)
 gravity_compensation: true
 cuda_graph: true
+visual_shapes: false    # keep the URDF's visual-only shapes (for a viewer); the physics and our animations never use them

@@ -186,6 +186,11 @@ class SimCfg:
     """Compensate the robot's weight (MuJoCo body_gravcomp), as a torque-controlled arm's firmware does."""
     cuda_graph: bool = True
     """Capture the env step in a CUDA graph (CUDA only)."""
+    visual_shapes: bool = False
+    """Keep the URDF's visual-only shapes in the model. Nothing here draws them (the physics skips them and the
+    animations draw the bodies), and they are 20 of a world's 42 shapes: without them the model of 16,384 worlds
+    builds in 5.1-5.5 s instead of 7.3-7.7 (2-core CPU, docs/benchmarks.md). True for a viewer that draws them; a URDF
+    whose collision shapes are mesh files keeps them."""
 
     def __post_init__(self) -> None:
         require(10.0 <= self.physics_hz <= 10000.0, "sim.physics_hz", self.physics_hz, "a rate in [10, 10000] Hz")

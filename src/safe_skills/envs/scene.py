@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,12 +38,29 @@ def _label_tail(label: str) -> str:
     return label.replace("\\", "/").split("/")[-1]
 
 
+def urdf_source(urdf_path: str | Path, visual_shapes: bool) -> str:
+    """What :func:`build_world` gives Newton's ``add_urdf``: the file's path, or without ``visual_shapes`` its XML
+    with every link's ``<visual>`` elements removed (the physics never uses them). A URDF that still names a file
+    (a collision mesh, whose path is relative to the URDF) is given by its path, visuals and all."""
+    if visual_shapes:
+        return str(urdf_path)
+    root = ET.parse(urdf_path).getroot()
+    removed = 0
+    for link in root.iter("link"):
+        for visual in link.findall("visual"):
+            link.remove(visual)
+            removed += 1
+    if removed == 0 or any(element.get("filename") for element in root.iter()):
+        return str(urdf_path)
+    return ET.tostring(root, encoding="unicode")
+
+
 def build_world(env_cfg: EnvCfg, sim_cfg: SimCfg, spec: RobotSpec) -> newton.ModelBuilder:
     """One world: robot (effort-controlled, gravity-compensated), table slab and a free cube."""
     builder = newton.ModelBuilder()
     SolverMuJoCo.register_custom_attributes(builder)
     builder.add_urdf(
-        str(spec.urdf_path),
+        urdf_source(spec.urdf_path, sim_cfg.visual_shapes),
         floating=False,
         enable_self_collisions=False,
         collapse_fixed_joints=False,
