@@ -165,3 +165,24 @@ def test_the_logger_drops_a_key_s_nan_steps_only_where_it_is_finite_at_another_s
     assert [list(log) for log in kept] == [["b", "c", "d"], ["a", "c", "d"]]
     assert kept[1]["a"] is steps[1]["a"] and kept[0]["b"] == 1.0 and kept[1]["d"] is steps[1]["d"]
     assert _without_nan_before_finite([]) == [] and _without_nan_before_finite([{}]) == [{}]
+
+
+def test_resume_ignores_the_settings_that_never_change_a_result_and_names_one_that_does(tmp_path):
+    """A checkpoint written before sim.visual_shapes existed (and run with another sim.cuda_graph) resumes without
+    resume_allow_changes; a changed physics setting is still refused by name."""
+    import torch
+    from omegaconf import OmegaConf
+
+    from safe_skills.commands.common import resume_differences
+    from safe_skills.runners.checkpoints import CheckpointError
+
+    ckpt = tmp_path / "old.pt"
+    torch.save({"fingerprint": {}, "run_config": {"sim": {"physics_hz": 200.0, "cuda_graph": True},
+                                                  "env": {"num_envs": 16}}}, ckpt)
+    cfg = OmegaConf.create({"resume": str(ckpt), "resume_allow_changes": False,
+                            "sim": {"physics_hz": 200.0, "cuda_graph": False, "visual_shapes": False},
+                            "env": {"num_envs": 64}})
+    assert resume_differences(cfg, ("sim", "env"), ("env.num_envs",), "the physics") == []
+    cfg.sim.physics_hz = 400.0
+    with pytest.raises(CheckpointError, match="sim.physics_hz: checkpoint 200.0, now 400.0"):
+        resume_differences(cfg, ("sim", "env"), ("env.num_envs",), "the physics")

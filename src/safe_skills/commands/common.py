@@ -61,8 +61,15 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+SAME_RESULTS_KEYS = ("sim.cuda_graph", "sim.visual_shapes")
+"""Settings that change how a step is run or built, never its result (a CUDA graph replays the same launches; the
+physics skips visual-only shapes): a resume may change them freely, and a checkpoint written before one existed
+resumes without it."""
+
+
 def resume_differences(cfg: DictConfig, sections: tuple[str, ...], free: tuple[str, ...], changes: str) -> list[str]:
-    """Settings in ``sections`` (less ``free``) where ``cfg`` differs from its ``resume`` checkpoint's run config.
+    """Settings in ``sections`` (less ``free`` and :data:`SAME_RESULTS_KEYS`) where ``cfg`` differs from its
+    ``resume`` checkpoint's run config.
 
     Raises :class:`~safe_skills.runners.checkpoints.CheckpointError` listing them unless
     ``resume_allow_changes``; then returns them for a warning. ``changes`` says what they would change."""
@@ -72,7 +79,8 @@ def resume_differences(cfg: DictConfig, sections: tuple[str, ...], free: tuple[s
 
     payload = load_checkpoint(cfg.resume, map_location="cpu")
     saved = payload.get("run_config") or {}
-    diffs = config_differences(saved, OmegaConf.to_container(cfg, resolve=True), sections, free)
+    diffs = config_differences(saved, OmegaConf.to_container(cfg, resolve=True), sections,
+                               (*free, *SAME_RESULTS_KEYS))
     if diffs and not cfg.resume_allow_changes:
         listing = "\n  ".join(diffs)
         raise CheckpointError(

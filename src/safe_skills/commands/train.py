@@ -19,7 +19,7 @@ from safe_skills.runners.budget import ITERATIONS, TrainingBudget, check_budget_
 RESUME_SECTIONS = ("env", "sim", "safety", "skill", "algo", "policy", "value")
 """Settings that define the environment, the objective or the networks: a resume must keep them."""
 
-RESUME_FREE = ("env.num_envs", "sim.cuda_graph")
+RESUME_FREE = ("env.num_envs",)  # and common.SAME_RESULTS_KEYS
 """Within those, settings that change only the batch size or the speed."""
 
 RANK_STATE_ENV = "SAFE_SKILLS_RANK_STATE_DIR"
