@@ -75,7 +75,7 @@ def main() -> None:
             raise SystemExit(f"phi_sensitivity: {error}")
         if int(ckpt.payload["fingerprint"]["discovery_dim"]) != BOX_POSE_DIM:
             raise SystemExit(f"phi_sensitivity: {path} is not an AMBIDEX repertoire (phi reads "
-                             f"{ckpt.payload['fingerprint']['discovery_dim']} values, not the 12 of the box pose)")
+                             f"{ckpt.payload['fingerprint']['discovery_dim']} values, not the {BOX_POSE_DIM} of the box pose)")
         skills = FrozenSkills(ckpt, "cpu")
         result = sensitivity(skills.discriminator, args.x, args.y, height)
         scale = skills.discriminator.input_scale.tolist()

@@ -19,8 +19,9 @@ from safe_skills.runners.budget import ITERATIONS, TrainingBudget, check_budget_
 RESUME_SECTIONS = ("env", "sim", "safety", "skill", "algo", "policy", "value")
 """Settings that define the environment, the objective or the networks: a resume must keep them."""
 
-RESUME_FREE = ("env.num_envs",)  # and common.SAME_RESULTS_KEYS
-"""Within those, settings that change only the batch size or the speed."""
+RESUME_FREE = ("env.num_envs",)
+"""Within those, settings that change only the batch size (the ones that change only the speed are
+:data:`~safe_skills.commands.common.SAME_RESULTS_KEYS`, free for every command)."""
 
 RANK_STATE_ENV = "SAFE_SKILLS_RANK_STATE_DIR"
 """Set to a directory, every rank writes its trained state there at the end of a run (``rank<k>.pt``), so that
