@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import newton
 import numpy as np
 import pytest
 import torch
@@ -305,7 +306,7 @@ def test_the_visual_only_shapes_are_left_out_by_default_and_the_physics_is_the_s
     spec = load_robot_spec()
     lean, full = (build_world(EnvCfg(), SimCfg(visual_shapes=keep), spec) for keep in (False, True))
     assert lean.shape_count < full.shape_count and lean.body_count == full.body_count
-    collide = 2  # newton.ShapeFlags.COLLIDE_SHAPES
+    collide = int(newton.ShapeFlags.COLLIDE_SHAPES)
 
     def colliders(builder):
         return [(builder.shape_body[s], int(builder.shape_type[s]), tuple(np.round(builder.shape_scale[s], 9)))
