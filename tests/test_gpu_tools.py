@@ -188,10 +188,23 @@ def test_fig7_hrl_starts_no_run_on_skills_still_training_here(tmp_path):
 
 
 def _saving_run(run_dir: Path) -> subprocess.Popen:
-    """A stand-in for a detached run: on SIGINT it writes checkpoints/latest.pt and exits, as training does."""
+    """A stand-in for a detached run: on SIGINT it writes checkpoints/latest.pt and exits, as training does.
+
+    Returns once its SIGINT trap is set (it writes ``run_dir/trap_set`` then): a SIGINT sent before the shell has
+    started is lost, and on a loaded 2-core machine (2026-12-24, a clean clone's full suite) the test's `stop` was
+    once quicker than that start."""
+    import time
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    ready = run_dir / "trap_set"
     script = (f'trap \'mkdir -p "{run_dir}/checkpoints"; echo saved > "{run_dir}/checkpoints/latest.pt"; exit 130\' INT;'
-              " while :; do sleep 0.1; done")
-    return subprocess.Popen(["bash", "-c", script])
+              f' : > "{ready}"; while :; do sleep 0.1; done')
+    process = subprocess.Popen(["bash", "-c", script])
+    deadline = time.monotonic() + 30
+    while not ready.exists():
+        assert process.poll() is None and time.monotonic() < deadline, "the stand-in run did not start"
+        time.sleep(0.05)
+    return process
 
 
 def test_fig7_stop_saves_the_named_runs_and_brings_back_their_checkpoints(tmp_path):
