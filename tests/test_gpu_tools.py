@@ -190,16 +190,21 @@ def test_fig7_hrl_starts_no_run_on_skills_still_training_here(tmp_path):
 def _saving_run(run_dir: Path) -> subprocess.Popen:
     """A stand-in for a detached run: on SIGINT it writes checkpoints/latest.pt and exits, as training does.
 
-    Returns once its SIGINT trap is set (it writes ``run_dir/trap_set`` then): a SIGINT sent before the shell has
-    started is lost, and on a loaded 2-core machine (2026-12-24, a clean clone's full suite) the test's `stop` was
-    once quicker than that start."""
+    Starts with SIGINT's default disposition and returns once its trap is set (it writes ``run_dir/trap_set``
+    then): in a clean clone's full suite (2-core CPU, 2026-12-24) the stand-in twice ignored the test's SIGINT, which
+    passed alone and in this file's own run under two workers."""
+    import signal
     import time
 
     run_dir.mkdir(parents=True, exist_ok=True)
     ready = run_dir / "trap_set"
     script = (f'trap \'mkdir -p "{run_dir}/checkpoints"; echo saved > "{run_dir}/checkpoints/latest.pt"; exit 130\' INT;'
               f' : > "{ready}"; while :; do sleep 0.1; done')
-    process = subprocess.Popen(["bash", "-c", script])
+    def default_sigint() -> None:  # a SIGINT ignored or blocked in this test process would be inherited by bash,
+        signal.signal(signal.SIGINT, signal.SIG_DFL)  # which cannot trap a signal ignored at its start
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+    process = subprocess.Popen(["bash", "-c", script], preexec_fn=default_sigint)
     deadline = time.monotonic() + 30
     while not ready.exists():
         assert process.poll() is None and time.monotonic() < deadline, "the stand-in run did not start"
