@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import hashlib
 import shutil
+import signal
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -191,11 +193,8 @@ def _saving_run(run_dir: Path) -> subprocess.Popen:
     """A stand-in for a detached run: on SIGINT it writes checkpoints/latest.pt and exits, as training does.
 
     Starts with SIGINT's default disposition and returns once its trap is set (it writes ``run_dir/trap_set``
-    then): in a clean clone's full suite (2-core CPU, 2026-12-24) the stand-in twice ignored the test's SIGINT, which
-    passed alone and in this file's own run under two workers."""
-    import signal
-    import time
-
+    then): in a clean clone's full suite (2-core CPU, 2026-12-24) the stand-in twice ignored the SIGINT of this test, which
+    passes alone and in this file's own run under two workers."""
     run_dir.mkdir(parents=True, exist_ok=True)
     ready = run_dir / "trap_set"
     script = (f'trap \'mkdir -p "{run_dir}/checkpoints"; echo saved > "{run_dir}/checkpoints/latest.pt"; exit 130\' INT;'
